@@ -1,0 +1,1 @@
+"""Learners: networks, the shared training loops and one module per algorithm."""

@@ -1,0 +1,105 @@
+"""The networks every learner shares: MLPs, twin critics, Gaussian policies.
+
+Kept in one place so that a checkpoint written by one learner can be read by the
+evaluation code without knowing which learner wrote it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+def default_init(scale: float = jnp.sqrt(2.0)):
+    return nn.initializers.orthogonal(scale)
+
+
+class MLP(nn.Module):
+    hidden: Sequence[int]
+    out_dim: int
+    out_scale: float = 1.0
+    dropout: float | None = None
+
+    @nn.compact
+    def __call__(self, x, training: bool = False):
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width, kernel_init=default_init())(x))
+            if self.dropout:
+                x = nn.Dropout(self.dropout, deterministic=not training)(x)
+        return nn.Dense(self.out_dim, kernel_init=default_init(self.out_scale))(x)
+
+
+class Critic(nn.Module):
+    """Q(s, a), or V(s) when called without an action."""
+
+    hidden: Sequence[int] = (256, 256)
+
+    @nn.compact
+    def __call__(self, obs, action=None):
+        x = obs if action is None else jnp.concatenate([obs, action], -1)
+        return MLP(self.hidden, 1)(x)[..., 0]
+
+
+class TwinCritic(nn.Module):
+    """Two independent Q networks evaluated in one vmapped call."""
+
+    hidden: Sequence[int] = (256, 256)
+
+    @nn.compact
+    def __call__(self, obs, action):
+        twin = nn.vmap(
+            Critic,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=0,
+            axis_size=2,
+        )
+        return twin(self.hidden)(obs, action)
+
+
+class GaussianPolicy(nn.Module):
+    """Diagonal Gaussian over actions.
+
+    `state_dependent_std=False` is IQL's policy (a learned log-std vector and a tanh
+    on the mean); `True` with `squash=True` is SAC's tanh-Gaussian.  Either way the
+    deterministic action is `mean_action`.
+    """
+
+    act_dim: int
+    hidden: Sequence[int] = (256, 256)
+    state_dependent_std: bool = True
+    tanh_mean: bool = False
+
+    @nn.compact
+    def __call__(self, obs):
+        out_dim = 2 * self.act_dim if self.state_dependent_std else self.act_dim
+        out = MLP(self.hidden, out_dim, out_scale=1e-2)(obs)
+        if self.state_dependent_std:
+            mean, log_std = jnp.split(out, 2, -1)
+        else:
+            mean = out
+            log_std = self.param("log_std", nn.initializers.zeros, (self.act_dim,))
+            log_std = jnp.broadcast_to(log_std, mean.shape)
+        if self.tanh_mean:
+            mean = jnp.tanh(mean)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+
+def gaussian_log_prob(mean, log_std, x):
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * jnp.log(2 * jnp.pi), -1)
+
+
+def sample_tanh_gaussian(key, mean, log_std):
+    """Reparameterised sample of tanh(N(mean, std)) and its log-density."""
+    pre = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    action = jnp.tanh(pre)
+    # log|d tanh/dx| written in the numerically stable softplus form.
+    log_det = jnp.sum(2.0 * (jnp.log(2.0) - pre - jax.nn.softplus(-2.0 * pre)), -1)
+    return action, gaussian_log_prob(mean, log_std, pre) - log_det

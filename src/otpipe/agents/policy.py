@@ -1,0 +1,75 @@
+"""A trained actor as a plain NumPy function: fast per-step inference for rollouts.
+
+A jitted call per environment step costs ~350 us on this CPU (argument handling of
+the parameter pytree); the same 256x256 MLP in NumPy costs a few tens of us, so
+data generation and evaluation run the actor here.  Works for every
+`GaussianPolicy` checkpoint (SAC's tanh-Gaussian and IQL's tanh-mean Gaussian).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from otpipe import checkpoint
+
+
+@dataclasses.dataclass
+class NumpyPolicy:
+    layers: list[tuple[np.ndarray, np.ndarray]]
+    log_std: np.ndarray | None  # state-independent log-std, or None if the net outputs it
+    squash: bool  # tanh-Gaussian (SAC): tanh after sampling; else tanh on the mean (IQL)
+    act_dim: int
+    obs_mean: np.ndarray | None = None
+    obs_std: np.ndarray | None = None
+    metadata: dict = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_params(cls, params: dict, act_dim: int, squash: bool, **kwargs) -> "NumpyPolicy":
+        mlp = params["MLP_0"]
+        names = sorted(mlp, key=lambda n: int(n.split("_")[1]))
+        layers = [(np.asarray(mlp[n]["kernel"], np.float32), np.asarray(mlp[n]["bias"], np.float32)) for n in names]
+        log_std = np.asarray(params["log_std"], np.float32) if "log_std" in params else None
+        return cls(layers, log_std, squash, act_dim, **kwargs)
+
+    def _forward(self, obs: np.ndarray):
+        x = np.asarray(obs, np.float32)
+        if self.obs_mean is not None:
+            x = (x - self.obs_mean) / self.obs_std
+        for i, (w, b) in enumerate(self.layers):
+            x = x @ w + b
+            if i < len(self.layers) - 1:
+                np.maximum(x, 0.0, out=x)
+        if self.log_std is None:
+            mean, log_std = np.split(x, 2, axis=-1)
+        else:
+            mean, log_std = x, np.broadcast_to(self.log_std, x.shape)
+        return mean, np.clip(log_std, -5.0, 2.0)
+
+    def mean_action(self, obs: np.ndarray) -> np.ndarray:
+        mean, _ = self._forward(obs)
+        return np.tanh(mean)
+
+    def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        mean, log_std = self._forward(obs)
+        if self.squash:
+            return np.tanh(mean + np.exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32))
+        return np.clip(np.tanh(mean) + np.exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32), -1, 1)
+
+    __call__ = mean_action
+
+
+def load_sac_actor(path: str | Path) -> NumpyPolicy:
+    """Read an actor snapshot written by `otpipe.agents.online` (safetensors)."""
+    meta = checkpoint.read_metadata(path)
+    if meta.get("kind") != "sac-tanh-gaussian":
+        raise ValueError(f"{path}: not a SAC actor checkpoint (kind={meta.get('kind')!r})")
+    from otpipe.agents.networks import GaussianPolicy  # jax only where a template is needed
+    import jax
+
+    net = GaussianPolicy(meta["act_dim"], tuple(meta["hidden"]), state_dependent_std=True)
+    template = net.init(jax.random.PRNGKey(0), np.zeros((1, meta["obs_dim"]), np.float32))["params"]
+    params = checkpoint.load(path, template)
+    return NumpyPolicy.from_params(params, meta["act_dim"], squash=True, metadata=meta)

@@ -1,0 +1,52 @@
+"""Gymnasium environment factory and the D4RL reference scores used to normalise returns."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvInfo:
+    family: str
+    env_id: str
+    obs_dim: int
+    act_dim: int
+    ref_min_score: float
+    ref_max_score: float
+
+
+# D4RL's normalisation constants (REFERENCE.md section 4) for the gymnasium v5 envs
+# that replace the v2 ones offline.
+ENVS: dict[str, EnvInfo] = {
+    e.family: e
+    for e in (
+        EnvInfo("hopper", "Hopper-v5", 11, 3, -20.272305, 3234.3),
+        EnvInfo("halfcheetah", "HalfCheetah-v5", 17, 6, -280.178953, 12135.0),
+        EnvInfo("walker2d", "Walker2d-v5", 17, 6, 1.629008, 4592.3),
+        EnvInfo("ant", "Ant-v5", 27, 8, -325.6, 3879.7),
+    )
+}
+_BY_ENV_ID = {e.env_id: e for e in ENVS.values()}
+
+
+def env_info(name: str) -> EnvInfo:
+    """Look up by family (`hopper`), env id (`Hopper-v5`) or a D4RL name (`hopper-medium-v2`)."""
+    if name in _BY_ENV_ID:
+        return _BY_ENV_ID[name]
+    family = name.split("-")[0].lower()
+    if family in ENVS:
+        return ENVS[family]
+    raise KeyError(f"unknown environment {name!r}; known: {sorted(ENVS)} or {sorted(_BY_ENV_ID)}")
+
+
+def make_env(env_id: str) -> gym.Env:
+    # Ant's default observation includes contact forces (105-d); D4RL's has 27.
+    kwargs = {"use_contact_forces": False} if env_id.startswith("Ant-") else {}
+    return gym.make(env_id, **kwargs)
+
+
+def normalized_score(value, ref_min: float, ref_max: float):
+    """D4RL's normalised score: 100 * (R - min) / (max - min)."""
+    return 100.0 * (value - ref_min) / (ref_max - ref_min)

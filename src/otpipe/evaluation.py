@@ -1,0 +1,76 @@
+"""Roll a policy out in its gymnasium env and score it in D4RL's normalised units."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from otpipe.envs import env_info, make_env, normalized_score
+
+# An action function maps one observation (obs_dim,) to one action (act_dim,).
+ActionFn = Callable[[np.ndarray], np.ndarray]
+
+EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never coincide with data-collection seeds
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalResult:
+    env_id: str
+    returns: tuple[float, ...]
+    lengths: tuple[int, ...]
+    ref_min_score: float
+    ref_max_score: float
+
+    @property
+    def mean_return(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def std_return(self) -> float:
+        return float(np.std(self.returns))
+
+    @property
+    def normalized_score(self) -> float:
+        return float(normalized_score(self.mean_return, self.ref_min_score, self.ref_max_score))
+
+    @property
+    def normalized_std(self) -> float:
+        return float(100.0 * self.std_return / (self.ref_max_score - self.ref_min_score))
+
+    def as_dict(self) -> dict:
+        return {
+            "env_id": self.env_id,
+            "episodes": len(self.returns),
+            "mean_return": self.mean_return,
+            "std_return": self.std_return,
+            "normalized_score": self.normalized_score,
+            "normalized_std": self.normalized_std,
+            "returns": list(self.returns),
+            "lengths": list(self.lengths),
+        }
+
+
+def rollout_returns(env_id: str, policy: ActionFn, episodes: int, seed: int = 0):
+    env = make_env(env_id)
+    returns, lengths = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * 10_000 + i)
+        total, steps, done = 0.0, 0, False
+        while not done:
+            action = np.clip(np.asarray(policy(obs.astype(np.float32))), -1.0, 1.0)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            steps += 1
+            done = terminated or truncated
+        returns.append(total)
+        lengths.append(steps)
+    env.close()
+    return returns, lengths
+
+
+def evaluate(env_id: str, policy: ActionFn, episodes: int = 10, seed: int = 0) -> EvalResult:
+    info = env_info(env_id)
+    returns, lengths = rollout_returns(info.env_id, policy, episodes, seed)
+    return EvalResult(info.env_id, tuple(returns), tuple(lengths), info.ref_min_score, info.ref_max_score)

@@ -1,0 +1,58 @@
+"""Shared fixtures: tiny datasets made on the spot, an isolated workspace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from otpipe.data.episodes import episode_ends, ids_and_steps
+from otpipe.data.schema import DatasetMeta, make_table, write_dataset
+
+
+@pytest.fixture(autouse=True)
+def isolated_home(tmp_path, monkeypatch):
+    """Each test gets its own OTPIPE_HOME so caches never leak between tests."""
+    home = tmp_path / "otpipe-home"
+    monkeypatch.setenv("OTPIPE_HOME", str(home))
+    return home
+
+
+def random_transitions(lengths, obs_dim=3, act_dim=2, seed=0, rewards=True, terminal_last=None):
+    """Column arrays for episodes of the given lengths (continuous within an episode)."""
+    rng = np.random.default_rng(seed)
+    cols = {k: [] for k in ("observation", "action", "reward", "terminal", "timeout", "next_observation")}
+    for i, T in enumerate(lengths):
+        states = rng.normal(size=(T + 1, obs_dim)).astype(np.float32)
+        cols["observation"].append(states[:-1])
+        cols["next_observation"].append(states[1:])
+        cols["action"].append(rng.uniform(-1, 1, (T, act_dim)).astype(np.float32))
+        cols["reward"].append(rng.normal(size=T).astype(np.float32))
+        term = np.zeros(T, bool)
+        timeout = np.zeros(T, bool)
+        if terminal_last is None or terminal_last[i]:
+            term[-1] = True
+        else:
+            timeout[-1] = True
+        cols["terminal"].append(term)
+        cols["timeout"].append(timeout)
+    out = {k: np.concatenate(v) for k, v in cols.items()}
+    ends = episode_ends(out["observation"], out["next_observation"], out["terminal"], out["timeout"])
+    out["episode_id"], out["step"] = ids_and_steps(ends)
+    if not rewards:
+        out["reward"] = None
+    return out
+
+
+@pytest.fixture
+def make_dataset(tmp_path):
+    """Write a small random dataset; returns its path."""
+
+    def _make(lengths=(5, 8, 3), obs_dim=3, act_dim=2, seed=0, rewards=True, name="tiny", env_id="Hopper-v5", **kw):
+        cols = random_transitions(lengths, obs_dim, act_dim, seed, rewards)
+        table = make_table(**cols)
+        meta = DatasetMeta(name, env_id, obs_dim, act_dim, ref_min_score=0.0, ref_max_score=100.0)
+        path = tmp_path / f"{name}-{seed}"
+        write_dataset(path, table, meta, **kw)
+        return path
+
+    return _make
