@@ -1,18 +1,169 @@
-"""The `otpipe` command line."""
+"""The `otpipe` command line.
+
+Errors a user can fix (bad files, bad names) print one line naming the file and the
+problem and exit with status 2; nothing half-written is left behind because every
+writer below is atomic.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn, TransferSpeedColumn
+from rich.table import Table
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Reward-free offline RL by optimal transport.")
+data_app = typer.Typer(no_args_is_help=True, help="Datasets: make, import, export, inspect.")
+import_app = typer.Typer(no_args_is_help=True, help="Import a dataset from D4RL, Minari or Parquet logs.")
+export_app = typer.Typer(no_args_is_help=True, help="Export a dataset to another ecosystem.")
 policy_app = typer.Typer(no_args_is_help=True, help="Behaviour policies: train and evaluate.")
+app.add_typer(data_app, name="data")
+data_app.add_typer(import_app, name="import")
+data_app.add_typer(export_app, name="export")
 app.add_typer(policy_app, name="policy")
 console = Console(stderr=True)
+
+
+def fail(message: str) -> None:
+    console.print(f"[bold red]error:[/] {message}", soft_wrap=True, highlight=False)
+    raise typer.Exit(2)
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn the errors a user can act on into one line and exit status 2."""
+    from otpipe.data.schema import DatasetError
+
+    try:
+        yield
+    except (DatasetError, FileNotFoundError, FileExistsError, ValueError, KeyError, OSError) as err:
+        fail(str(err).strip("'\""))
+    except RuntimeError as err:  # download errors and the like
+        fail(str(err))
+
+
+def print_json(obj) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, default=float) + "\n")
+
+
+def step_progress(description: str, total: int) -> Progress:
+    return Progress(TextColumn(description), BarColumn(), TextColumn("{task.completed:,}/{task.total:,}"), TimeRemainingColumn(), console=console, transient=True)
+
+
+# ---------------------------------------------------------------- data
+
+
+@data_app.command("make")
+def data_make(
+    name: str = typer.Argument(..., help="{hopper,halfcheetah,walker2d}-{random,medium,expert,medium-expert}"),
+    out: Path = typer.Option(..., help="dataset folder to create"),
+    transitions: Optional[int] = typer.Option(None, help="default: D4RL's size (1M; medium-expert 2M)"),
+    seed: int = typer.Option(0),
+    overwrite: bool = typer.Option(False, help="replace an existing folder"),
+) -> None:
+    """Roll out the shipped behaviour policies into a D4RL-style dataset."""
+    from otpipe.data.generate import DEFAULT_TRANSITIONS, GeneratedName, make_dataset
+
+    with user_errors():
+        spec = GeneratedName.parse(name)
+        total = transitions or DEFAULT_TRANSITIONS[spec.level]
+        with step_progress(f"making {name}", total) as progress:
+            task = progress.add_task(name, total=total)
+            dataset = make_dataset(name, out, transitions=transitions, seed=seed, overwrite=overwrite, on_progress=lambda n: progress.advance(task, n))
+    console.print(f"wrote {dataset.meta.transitions:,} transitions in {dataset.meta.episodes:,} episodes to {out}")
+
+
+@data_app.command("info")
+def data_info(path: Path, as_json: bool = typer.Option(False, "--json", help="print JSON")) -> None:
+    """Episodes, transitions, dimensions and returns of a dataset."""
+    from otpipe.data.info import dataset_info
+
+    with user_errors():
+        info = dataset_info(path)
+    if as_json:
+        print_json(info)
+        return
+    table = Table(title=f"{info['name']} ({info['env_id']})", show_header=False)
+    for key in ("episodes", "transitions", "obs_dim", "act_dim", "terminals", "timeouts", "labelled"):
+        table.add_row(key, f"{info[key]:,}" if isinstance(info[key], int) and not isinstance(info[key], bool) else str(info[key]))
+    lengths = info["episode_length"]
+    table.add_row("episode length", f"mean {lengths['mean']:.1f}  min {lengths['min']}  max {lengths['max']}")
+    if info["returns"]:
+        r = info["returns"]
+        table.add_row("return", f"mean {r['mean']:.1f}  min {r['min']:.1f}  max {r['max']:.1f}")
+    if info["normalized_returns"]:
+        r = info["normalized_returns"]
+        table.add_row("normalized", f"mean {r['mean']:.1f}  min {r['min']:.1f}  max {r['max']:.1f}")
+    Console().print(table)
+
+
+def download_progress() -> Progress:
+    return Progress(TextColumn("downloading"), BarColumn(), DownloadColumn(), TransferSpeedColumn(), TimeRemainingColumn(), console=console, transient=True)
+
+
+@import_app.command("d4rl")
+def import_d4rl_cmd(
+    src: str = typer.Argument(..., help="a local .hdf5, an http(s) URL, or a D4RL name like hopper-medium-v2"),
+    out: Path = typer.Option(...),
+    env: Optional[str] = typer.Option(None, help="gymnasium env id (inferred from a D4RL name)"),
+    sha256: Optional[str] = typer.Option(None, help="expected sha256 of the HDF5 file"),
+    overwrite: bool = typer.Option(False),
+) -> None:
+    """Import a D4RL HDF5 file (downloading it, resumably, when it is remote)."""
+    from otpipe.data.d4rl import import_d4rl
+
+    with user_errors(), download_progress() as progress:
+        task = progress.add_task("download", total=None)
+        dataset = import_d4rl(
+            src, out, env_id=env, sha256=sha256, overwrite=overwrite,
+            progress=lambda done, total: progress.update(task, completed=done, total=total),
+        )
+    console.print(f"imported {dataset.meta.transitions:,} transitions in {dataset.meta.episodes:,} episodes to {out}")
+
+
+@import_app.command("minari")
+def import_minari_cmd(dataset_id: str, out: Path = typer.Option(...), overwrite: bool = typer.Option(False)) -> None:
+    """Import a local Minari dataset (under $MINARI_DATASETS_PATH)."""
+    from otpipe.data.minari_io import import_minari
+
+    with user_errors():
+        dataset = import_minari(dataset_id, out, overwrite=overwrite)
+    console.print(f"imported {dataset.meta.transitions:,} transitions in {dataset.meta.episodes:,} episodes to {out}")
+
+
+@import_app.command("logs")
+def import_logs_cmd(
+    path: str = typer.Argument(..., help="a folder or a glob of Parquet log files"),
+    out: Path = typer.Option(...),
+    env: Optional[str] = typer.Option(None, help="gymnasium env id, unless the files carry it"),
+    overwrite: bool = typer.Option(False),
+) -> None:
+    """Import Parquet logs written in the otpipe data contract (rewards optional)."""
+    from otpipe.data.logs import import_logs
+
+    with user_errors():
+        dataset = import_logs(path, out, env_id=env, overwrite=overwrite)
+    console.print(f"imported {dataset.meta.transitions:,} transitions in {dataset.meta.episodes:,} episodes to {out}")
+
+
+@export_app.command("minari")
+def export_minari_cmd(path: Path, dataset_id: str = typer.Option(..., "--id"), overwrite: bool = typer.Option(False)) -> None:
+    """Export a (labelled) dataset as a local Minari dataset."""
+    from otpipe.data.minari_io import export_minari
+
+    with user_errors():
+        export_minari(path, dataset_id, overwrite=overwrite)
+    console.print(f"exported {path} as Minari dataset {dataset_id}")
+
+
+# ---------------------------------------------------------------- policies
 
 
 @policy_app.command("train")
@@ -35,7 +186,51 @@ def policy_train(
             f"score {record['normalized_score']:6.1f}  ({record['elapsed_s']:.0f}s)"
         )
 
-    train_online(cfg, workdir, on_progress=show)
+    with user_errors():
+        train_online(cfg, workdir, on_progress=show)
+
+
+@policy_app.command("ship")
+def policy_ship(
+    workdir: Path = typer.Argument(..., help="a finished `otpipe policy train` folder"),
+    family: str = typer.Option(..., help="hopper | halfcheetah | walker2d"),
+    level: str = typer.Option(..., help="expert | medium"),
+    out_dir: Optional[Path] = typer.Option(None, help="default: the package's policies folder"),
+    command: str = typer.Option("", help="the training command, kept in the record"),
+) -> None:
+    """Pick the snapshot for a level, score it on 20 episodes and ship it with its record."""
+    from otpipe import policies
+    from otpipe.agents.behaviour import ship
+
+    with user_errors():
+        record = ship(workdir, family, level, out_dir or policies.POLICY_DIR, command)
+    ev = record["evaluation"]
+    console.print(f"{record['name']}: step {record['snapshot_step']:,}, normalized score {ev['normalized_score']:.1f}")
+
+
+@policy_app.command("evaluate")
+def policy_evaluate(
+    name: str = typer.Argument(..., help="a shipped policy such as hopper-expert, or a .safetensors path"),
+    episodes: int = typer.Option(20),
+    seed: int = typer.Option(0),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """Mean return and normalized score of a behaviour policy's deterministic actions."""
+    from otpipe import policies
+    from otpipe.agents.policy import load_sac_actor
+    from otpipe.evaluation import evaluate
+
+    with user_errors():
+        policy = load_sac_actor(name) if name.endswith(".safetensors") else policies.load(name)
+        result = evaluate(policy.metadata["env_id"], policy.mean_action, episodes, seed)
+    report = {"policy": name, **result.as_dict()}
+    if as_json:
+        print_json(report)
+    else:
+        Console().print(
+            f"{name}: mean return {result.mean_return:.1f} ± {result.std_return:.1f} over {episodes} episodes, "
+            f"normalized score {result.normalized_score:.1f}"
+        )
 
 
 def main() -> None:  # pragma: no cover

@@ -1,0 +1,43 @@
+"""Summary statistics of a dataset, for `otpipe data info`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from otpipe.data.schema import read_dataset
+from otpipe.envs import normalized_score
+
+
+def dataset_info(path: str | Path) -> dict:
+    dataset = read_dataset(path)
+    meta = dataset.meta
+    lengths = dataset.episode_bounds()[2]
+    info = {
+        "path": str(Path(path)),
+        "name": meta.name,
+        "env_id": meta.env_id,
+        "episodes": meta.episodes,
+        "transitions": meta.transitions,
+        "obs_dim": meta.obs_dim,
+        "act_dim": meta.act_dim,
+        "labelled": dataset.labelled,
+        "episode_length": {"mean": float(lengths.mean()), "min": int(lengths.min()), "max": int(lengths.max())},
+        "terminals": int(dataset.column("terminal").sum()),
+        "timeouts": int(dataset.column("timeout").sum()),
+        "returns": None,
+        "normalized_returns": None,
+    }
+    if dataset.labelled:
+        returns = dataset.episode_returns()["return"].to_numpy()
+        stats = {"mean": float(returns.mean()), "min": float(returns.min()), "max": float(returns.max()), "std": float(returns.std())}
+        info["returns"] = stats
+        if meta.ref_min_score is not None and meta.ref_max_score is not None:
+            info["normalized_returns"] = {
+                k: float(normalized_score(v, meta.ref_min_score, meta.ref_max_score)) for k, v in stats.items() if k != "std"
+            }
+    if "true_reward" in dataset.table.column_names:
+        true = dataset.episode_returns("true_reward")["return"].to_numpy()
+        info["true_returns"] = {"mean": float(true.mean()), "min": float(true.min()), "max": float(true.max())}
+    return info
