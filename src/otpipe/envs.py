@@ -43,7 +43,7 @@ def env_info(name: str) -> EnvInfo:
 
 def make_env(env_id: str) -> gym.Env:
     # Ant's default observation includes contact forces (105-d); D4RL's has 27.
-    kwargs = {"use_contact_forces": False} if env_id.startswith("Ant-") else {}
+    kwargs = {"include_cfrc_ext_in_observation": False} if env_id.startswith("Ant-") else {}
     return gym.make(env_id, **kwargs)
 
 
