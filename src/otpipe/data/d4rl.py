@@ -1,0 +1,272 @@
+"""Import D4RL v2 MuJoCo HDF5 files (local, by URL, or by D4RL name) into the contract.
+
+The file's flat arrays are split into episodes at terminals, timeouts and
+observation jumps (`episodes.episode_ends`), and the true rewards are kept in the
+`reward` column. Every episode ends in `terminal` or `timeout`: an episode that
+ends without either (the end of the file, or a jump where D4RL dropped a timeout
+flag) was cut short, so it is marked `timeout` (bootstrapping allowed).
+
+Files without `next_observations` (older D4RL files) get `s_{t+1} = observations[t+1]`
+within an episode. Where the file does not hold `s_{t+1}` -- a timeout row, whose
+next row is the next episode's reset state, and the file's last row unless it is
+terminal -- the transition is dropped, as D4RL's own `qlearning_dataset` does, and
+the row before it becomes its episode's last, marked `timeout`. A terminal row
+keeps its transition (its reward and the termination matter) with `s_{t+1} := s_t`
+as a placeholder: learners never bootstrap from it, and it is not a fake jump to
+a reset state. `dataset.json`'s `source` records which of the two cases applied.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import urllib.parse
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from otpipe.data.download import fetch, file_sha256, normalize_sha256
+from otpipe.data.episodes import episode_ends, ids_and_steps
+from otpipe.data.schema import Dataset, DatasetError, DatasetMeta, created_by, make_table, write_dataset
+from otpipe.envs import ENVS, EnvInfo, env_info
+
+D4RL_BASE_URL = "http://rail.eecs.berkeley.edu/datasets/offline_rl/gym_mujoco_v2"
+D4RL_LEVELS = ("random", "medium", "expert", "medium-replay", "medium-expert", "full-replay")
+_D4RL_NAME = re.compile(rf"^(?P<env>{'|'.join(ENVS)})-(?P<level>{'|'.join(D4RL_LEVELS)})-v2$")
+REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")
+
+
+@dataclasses.dataclass(frozen=True)
+class D4RLSource:
+    """Where a D4RL file comes from.
+
+    `kind` is "path", "url" or "d4rl" (a D4RL name); `uri` is the absolute path or
+    the URL; `path` is the local file when there is one already (for a D4RL name:
+    one found in D4RL's own cache); `name` is the dataset name (the D4RL name when
+    recognisable, otherwise the file's stem).
+    """
+
+    kind: str
+    uri: str
+    name: str
+    d4rl_name: str | None
+    path: Path | None = None
+
+
+def d4rl_url(name: str) -> str:
+    """`hopper-medium-replay-v2` -> `.../gym_mujoco_v2/hopper_medium_replay-v2.hdf5`."""
+    match = _D4RL_NAME.match(name)
+    if not match:
+        raise ValueError(
+            f"not a D4RL v2 MuJoCo dataset name: {name!r}; expected <env>-<level>-v2 with env in "
+            f"{sorted(ENVS)} and level in {list(D4RL_LEVELS)}"
+        )
+    level = match["level"].replace("-", "_")
+    return f"{D4RL_BASE_URL}/{match['env']}_{level}-v2.hdf5"
+
+
+def d4rl_name_from_file(file_name: str) -> str | None:
+    """`hopper_medium_replay-v2.hdf5` (or `hopper-medium-replay-v2.hdf5`) -> its D4RL name."""
+    stem = Path(file_name).name
+    for suffix in (".hdf5", ".h5"):
+        stem = stem.removesuffix(suffix)
+    candidate = stem.replace("_", "-")
+    return candidate if _D4RL_NAME.match(candidate) else None
+
+
+def d4rl_cache_dir() -> Path:
+    """D4RL's own download folder: `$D4RL_DATASET_DIR` or `~/.d4rl/datasets`."""
+    return Path(os.environ.get("D4RL_DATASET_DIR") or Path.home() / ".d4rl" / "datasets")
+
+
+def resolve_source(src: str | os.PathLike) -> D4RLSource:
+    """Tell a URL, a local file and a D4RL name apart (in that order)."""
+    text = os.fspath(src)
+    if re.match(r"^https?://", text, re.IGNORECASE):
+        file_name = Path(urllib.parse.unquote(urllib.parse.urlsplit(text).path)).name
+        d4rl_name = d4rl_name_from_file(file_name)
+        return D4RLSource("url", text, d4rl_name or Path(file_name).stem or "d4rl", d4rl_name)
+    path = Path(text).expanduser()
+    if path.is_file():
+        d4rl_name = d4rl_name_from_file(path.name)
+        return D4RLSource("path", str(path.absolute()), d4rl_name or path.stem, d4rl_name, path.absolute())
+    if _D4RL_NAME.match(text):
+        url = d4rl_url(text)
+        cached = d4rl_cache_dir() / url.rsplit("/", 1)[1]
+        return D4RLSource("d4rl", url, text, text, cached if cached.is_file() else None)
+    if path.exists():
+        raise DatasetError(path, "not a file")
+    if "/" in text or path.suffix in (".hdf5", ".h5"):
+        raise FileNotFoundError(f"{text}: no such file")
+    d4rl_url(text)  # raises the ValueError that lists the known names
+    raise AssertionError("unreachable")
+
+
+def infer_env(source: D4RLSource, env_id: str | None) -> EnvInfo:
+    """The env from `env_id` if given, else from the D4RL name or the file name."""
+    if env_id is not None:
+        try:
+            return env_info(env_id)
+        except KeyError as err:
+            raise ValueError(err.args[0]) from None
+    guess = source.d4rl_name or re.split(r"[-_]", source.name)[0]
+    try:
+        return env_info(guess)
+    except KeyError:
+        raise ValueError(
+            f"{source.uri}: cannot infer the environment from the name {source.name!r}; "
+            f"pass env_id (one of {sorted(e.env_id for e in ENVS.values())})"
+        ) from None
+
+
+def read_d4rl_hdf5(file: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The transition arrays of a D4RL HDF5 file, checked for shape, length and finiteness.
+
+    Returns float32 `observations`, `actions`, `rewards`, optional
+    `next_observations`, and bool `terminals`, `timeouts`.
+    """
+    file = Path(file)
+    if file.stat().st_size == 0:
+        raise DatasetError(file, "empty file (0 bytes), not an HDF5 file")
+    try:
+        with h5py.File(file, "r") as f:
+            missing = [k for k in REQUIRED_KEYS if not isinstance(f.get(k), h5py.Dataset)]
+            if missing:
+                raise DatasetError(file, f"missing keys {missing} (the file has {sorted(f.keys())})")
+            keys = REQUIRED_KEYS + (("next_observations",) if isinstance(f.get("next_observations"), h5py.Dataset) else ())
+            raw = {k: f[k][()] for k in keys}
+    except OSError as err:
+        raise DatasetError(file, f"not a readable HDF5 file, truncated or corrupt? ({err})") from err
+    return _check_arrays(file, raw)
+
+
+def _check_arrays(file: Path, raw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    out = {}
+    for key, value in raw.items():
+        value = np.asarray(value)
+        if not (np.issubdtype(value.dtype, np.number) or value.dtype == bool):
+            raise DatasetError(file, f"key {key!r} has non-numeric dtype {value.dtype}")
+        vector = key in ("observations", "actions", "next_observations")
+        if not vector and value.ndim == 2 and value.shape[1] == 1:
+            value = value[:, 0]
+        if value.ndim != (2 if vector else 1):
+            raise DatasetError(file, f"key {key!r} has shape {value.shape}, expected {'(N, dim)' if vector else '(N,)'}")
+        out[key] = (value != 0) if key in ("terminals", "timeouts") else value.astype(np.float32)
+    n = len(out["observations"])
+    if n == 0:
+        raise DatasetError(file, "no transitions ('observations' is empty)")
+    for key, value in out.items():
+        if len(value) != n:
+            raise DatasetError(file, f"key {key!r} has {len(value)} rows but 'observations' has {n}")
+    if "next_observations" in out and out["next_observations"].shape != out["observations"].shape:
+        raise DatasetError(
+            file, f"key 'next_observations' has shape {out['next_observations'].shape}, 'observations' {out['observations'].shape}"
+        )
+    for key in ("observations", "actions", "rewards", "next_observations"):
+        if key in out and not (finite := np.isfinite(out[key])).all():
+            bad = finite if finite.ndim == 1 else finite.all(axis=1)
+            raise DatasetError(file, f"key {key!r} has NaN or inf (first at row {int(np.flatnonzero(~bad)[0])})")
+    return out
+
+
+def d4rl_columns(arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
+    """Contract columns from checked D4RL arrays, and how many transitions were dropped."""
+    obs, act, rew = arrays["observations"], arrays["actions"], arrays["rewards"]
+    term, timeout = arrays["terminals"], arrays["timeouts"]
+    next_obs = arrays.get("next_observations")
+    if next_obs is not None:
+        ends = episode_ends(obs, next_obs, term, timeout)
+        cols = dict(observation=obs, action=act, reward=rew, terminal=term, timeout=timeout | (ends & ~term), next_observation=next_obs)
+        dropped = 0
+    else:
+        ends = term | timeout
+        ends[-1] = True
+        unknown_next = ends & ~term  # s_{t+1} is not in the file
+        next_obs = np.empty_like(obs)
+        next_obs[:-1] = obs[1:]
+        next_obs[term] = obs[term]
+        cut = np.flatnonzero(unknown_next) - 1
+        cut = cut[(cut >= 0) & ~ends[np.maximum(cut, 0)]]
+        new_timeout = np.zeros(len(obs), bool)
+        new_timeout[cut] = True
+        keep = ~unknown_next
+        cols = dict(
+            observation=obs[keep], action=act[keep], reward=rew[keep], terminal=term[keep],
+            timeout=new_timeout[keep], next_observation=next_obs[keep],
+        )
+        dropped = int(unknown_next.sum())
+        ends = episode_ends(cols["observation"], None, cols["terminal"], cols["timeout"])
+    cols["episode_id"], cols["step"] = ids_and_steps(ends)
+    return cols, dropped
+
+
+def import_d4rl(
+    src: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    env_id: str | None = None,
+    sha256: str | None = None,
+    progress=None,
+    overwrite: bool = False,
+) -> Dataset:
+    """Import a D4RL v2 HDF5 file (a path, an http(s) URL or a D4RL name) as a dataset at `out`.
+
+    Remote files are downloaded resumably into the workspace cache and checked
+    against `sha256` when given (a local file is checked too). `progress(done,
+    total)` reports download bytes. Raises `DatasetError` naming the file for an
+    unreadable or inconsistent file, `ValueError` when the env cannot be inferred,
+    `DownloadError` for download failures; nothing is written at `out` on error.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out}: already exists (pass overwrite to replace it)")
+    expected = normalize_sha256(sha256)
+    source = resolve_source(src)
+    info = infer_env(source, env_id)  # before any download, so a bad env fails fast
+
+    downloaded = source.path is None
+    if downloaded:
+        fetched = fetch(source.uri, sha256=expected, progress=progress)
+        file, digest = fetched.path, fetched.sha256
+    else:
+        file, digest = source.path, file_sha256(source.path)
+        if expected is not None and digest != expected:
+            raise DatasetError(file, f"checksum mismatch: expected sha256 {expected}, got {digest}")
+    try:
+        arrays = read_d4rl_hdf5(file)
+    except DatasetError as err:
+        if downloaded and "not a readable HDF5" in err.problem:
+            file.unlink(missing_ok=True)  # keep no unusable file in the cache
+            raise DatasetError(file, err.problem + "; the cached download was deleted") from err
+        raise
+
+    obs_dim, act_dim = arrays["observations"].shape[1], arrays["actions"].shape[1]
+    if (obs_dim, act_dim) != (info.obs_dim, info.act_dim):
+        raise DatasetError(
+            file,
+            f"observations/actions are {obs_dim}/{act_dim}-dimensional, but {info.env_id} has "
+            f"{info.obs_dim}/{info.act_dim}; pass the right env_id",
+        )
+    cols, dropped = d4rl_columns(arrays)
+    if not len(cols["observation"]):
+        raise DatasetError(file, "no transitions left once those without a next observation are dropped")
+    source_meta = {
+        "kind": "d4rl",
+        "uri": source.uri,
+        "sha256": digest,
+        "next_observations": "derived" if "next_observations" not in arrays else "file",
+        "dropped_transitions": dropped,
+    }
+    meta = DatasetMeta(
+        name=source.name,
+        env_id=info.env_id,
+        obs_dim=obs_dim,
+        act_dim=act_dim,
+        ref_min_score=info.ref_min_score,
+        ref_max_score=info.ref_max_score,
+        source=source_meta,
+        created_by=created_by({"importer": "d4rl", "uri": source.uri, "sha256": digest, "env_id": info.env_id}),
+    )
+    return write_dataset(out, make_table(**cols), meta, overwrite=overwrite)

@@ -1,0 +1,421 @@
+"""D4RL import and the resumable download under it, against a real local HTTP server."""
+
+from __future__ import annotations
+
+import hashlib
+import http.server
+import re
+import socket
+import threading
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from otpipe.data import d4rl
+from otpipe.data.d4rl import d4rl_url, import_d4rl, resolve_source
+from otpipe.data.download import DownloadError, cache_name, download, fetch
+from otpipe.data.schema import DatasetError, read_dataset
+from otpipe.envs import env_info
+from otpipe.workspace import downloads_dir
+
+OBS_DIM, ACT_DIM = 11, 3  # Hopper's
+# (length, how the episode ends): 'terminal', 'timeout', 'jump' (no flag, the next
+# row does not continue it) or 'none' (the file just stops).
+EPISODES = [(5, "terminal"), (7, "timeout"), (4, "jump"), (6, "none")]
+
+
+# ---------------------------------------------------------------- fixtures
+
+
+def d4rl_arrays(episodes=EPISODES, seed=0):
+    rng = np.random.default_rng(seed)
+    cols = {k: [] for k in ("observations", "next_observations", "actions", "rewards", "terminals", "timeouts")}
+    for length, end in episodes:
+        states = rng.normal(size=(length + 1, OBS_DIM)).astype(np.float32)
+        cols["observations"].append(states[:-1])
+        cols["next_observations"].append(states[1:])
+        cols["actions"].append(rng.uniform(-1, 1, (length, ACT_DIM)).astype(np.float32))
+        cols["rewards"].append(rng.normal(size=length).astype(np.float32))
+        cols["terminals"].append(np.arange(length) == length - 1 if end == "terminal" else np.zeros(length, bool))
+        cols["timeouts"].append(np.arange(length) == length - 1 if end == "timeout" else np.zeros(length, bool))
+    return {k: np.concatenate(v) for k, v in cols.items()}
+
+
+def write_hdf5(path: Path, arrays: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        for key, value in arrays.items():
+            # D4RL stores the flags as bool and everything else as float32
+            f.create_dataset(key, data=value)
+        f.create_dataset("infos/qpos", data=np.zeros((len(arrays["observations"]), 6), np.float32))
+        f.create_dataset("metadata/algorithm", data="SAC")
+    return path
+
+
+@pytest.fixture
+def hopper_file(tmp_path):
+    return write_hdf5(tmp_path / "src" / "hopper_medium_replay-v2.hdf5", d4rl_arrays())
+
+
+class RangeServer(http.server.ThreadingHTTPServer):
+    """Serves `files` by name, honouring `Range: bytes=N-`.
+
+    `cut_after` sends only that many body bytes of the next response and then closes
+    the connection (a one-shot interruption); `ignore_range` answers 200 with the
+    whole file as servers without range support do. `requests` records each request.
+    """
+
+    daemon_threads = True
+
+    def __init__(self):
+        super().__init__(("127.0.0.1", 0), RangeHandler)
+        self.files: dict[str, bytes] = {}
+        self.requests: list[dict] = []
+        self.cut_after: int | None = None
+        self.ignore_range = False
+
+    def url(self, name: str) -> str:
+        return f"http://127.0.0.1:{self.server_address[1]}/{name}"
+
+
+class RangeHandler(http.server.BaseHTTPRequestHandler):
+    def log_message(self, *args):  # keep test output quiet
+        pass
+
+    def do_GET(self):
+        srv: RangeServer = self.server
+        wanted = self.headers.get("Range")
+        srv.requests.append({"path": self.path, "range": wanted})
+        body = srv.files.get(self.path.lstrip("/"))
+        if body is None:
+            self.send_error(404)
+            return
+        start = 0
+        if wanted and not srv.ignore_range:
+            start = int(re.fullmatch(r"bytes=(\d+)-", wanted)[1])
+            if start >= len(body):
+                self.send_response(416)
+                self.send_header("Content-Range", f"bytes */{len(body)}")
+                self.send_header("Content-Length", "0")
+                self.end_headers()
+                return
+            self.send_response(206)
+            self.send_header("Content-Range", f"bytes {start}-{len(body) - 1}/{len(body)}")
+        else:
+            self.send_response(200)
+        self.send_header("Content-Length", str(len(body) - start))
+        self.end_headers()
+        payload = body[start:]
+        if srv.cut_after is not None:
+            payload, srv.cut_after = payload[: srv.cut_after], None
+        self.wfile.write(payload)
+
+
+@pytest.fixture
+def server(monkeypatch):
+    for var in ("http_proxy", "HTTP_PROXY", "https_proxy", "HTTPS_PROXY", "all_proxy", "ALL_PROXY"):
+        monkeypatch.delenv(var, raising=False)
+    srv = RangeServer()
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    yield srv
+    srv.shutdown()
+    srv.server_close()
+
+
+@pytest.fixture
+def blob():
+    return np.random.default_rng(1).bytes(50_000)
+
+
+def sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+# ---------------------------------------------------------------- download
+
+
+def test_download_whole_file_then_reuse_without_network(server, blob):
+    server.files["data/blob.bin"] = blob
+    calls = []
+    path = download(server.url("data/blob.bin"), sha256=sha(blob), progress=lambda d, t: calls.append((d, t)))
+    assert path == downloads_dir() / cache_name(server.url("data/blob.bin"))
+    assert path.name.endswith("-blob.bin")
+    assert path.read_bytes() == blob
+    assert calls[-1] == (len(blob), len(blob))
+    assert not path.with_name(path.name + ".part").exists()
+    assert len(server.requests) == 1 and server.requests[0]["range"] is None
+
+    again = fetch(server.url("data/blob.bin"), sha256=sha(blob))
+    assert again.reused and again.path == path and again.sha256 == sha(blob)
+    assert download(server.url("data/blob.bin")) == path  # no sha256: the cached file is trusted
+    assert len(server.requests) == 1
+
+
+def test_interrupted_download_resumes_with_range(server, blob, tmp_path):
+    server.files["blob.bin"] = blob
+    server.cut_after = 12_345
+    url = server.url("blob.bin")
+    with pytest.raises(DownloadError, match=re.escape(url)) as err:
+        download(url, sha256=sha(blob), dest_dir=tmp_path / "cache")
+    assert "interrupted after 12,345 of 50,000 bytes" in str(err.value)
+    part = tmp_path / "cache" / (cache_name(url) + ".part")
+    assert part.read_bytes() == blob[:12_345]
+    assert not (tmp_path / "cache" / cache_name(url)).exists()
+
+    path = download(url, sha256=sha(blob), dest_dir=tmp_path / "cache")
+    assert server.requests[-1]["range"] == "bytes=12345-"
+    assert path.read_bytes() == blob
+    assert not part.exists()
+
+
+def test_server_ignoring_range_restarts_from_zero(server, blob):
+    server.files["blob.bin"] = blob
+    server.ignore_range = True
+    part = downloads_dir() / (cache_name(server.url("blob.bin")) + ".part")
+    part.write_bytes(b"not the start of the file" * 10)
+    path = download(server.url("blob.bin"), sha256=sha(blob))
+    assert server.requests[-1]["range"] == f"bytes={250}-"  # asked to resume, got 200
+    assert path.read_bytes() == blob
+
+
+@pytest.mark.parametrize("extra", [b"", b"trailing junk"], ids=["complete", "too-long"])
+def test_range_not_satisfiable(server, blob, extra):
+    server.files["blob.bin"] = blob
+    (downloads_dir() / (cache_name(server.url("blob.bin")) + ".part")).write_bytes(blob + extra)
+    path = download(server.url("blob.bin"), sha256=sha(blob))
+    assert path.read_bytes() == blob
+    # complete: the 416 finishes it; too long: the 416 restarts it from zero
+    assert [r["range"] for r in server.requests] == [f"bytes={len(blob + extra)}-"] + ([None] if extra else [])
+
+
+def test_wrong_checksum_leaves_nothing_in_the_cache(server, blob):
+    server.files["blob.bin"] = blob
+    url, wrong = server.url("blob.bin"), "0" * 64
+    with pytest.raises(DownloadError) as err:
+        download(url, sha256=wrong)
+    message = str(err.value)
+    assert url in message and wrong in message and sha(blob) in message
+    assert not (downloads_dir() / cache_name(url)).exists()
+    assert not (downloads_dir() / (cache_name(url) + ".part")).exists()
+
+
+def test_stale_cached_file_is_fetched_again(server, blob):
+    server.files["blob.bin"] = blob
+    (downloads_dir() / cache_name(server.url("blob.bin"))).write_bytes(b"corrupt")
+    assert download(server.url("blob.bin"), sha256=sha(blob)).read_bytes() == blob
+    assert len(server.requests) == 1
+
+
+def test_http_and_connection_errors_name_the_url(server):
+    url = server.url("missing.hdf5")
+    with pytest.raises(DownloadError, match=re.escape(url) + ".*404"):
+        download(url)
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    closed = f"http://127.0.0.1:{port}/x.hdf5"
+    with pytest.raises(DownloadError, match=re.escape(closed)):
+        download(closed)
+    with pytest.raises(ValueError, match="http"):
+        download("ftp://example.org/x.hdf5")
+
+
+# ---------------------------------------------------------------- names and sources
+
+
+def test_d4rl_name_to_url():
+    assert d4rl_url("hopper-medium-replay-v2") == (
+        "http://rail.eecs.berkeley.edu/datasets/offline_rl/gym_mujoco_v2/hopper_medium_replay-v2.hdf5"
+    )
+    assert d4rl_url("halfcheetah-medium-expert-v2").endswith("/gym_mujoco_v2/halfcheetah_medium_expert-v2.hdf5")
+    assert d4rl_url("walker2d-random-v2").endswith("/walker2d_random-v2.hdf5")
+    for bad in ("hopper-medium-v0", "antmaze-umaze-v2", "hopper-mediocre-v2"):
+        with pytest.raises(ValueError, match="D4RL"):
+            d4rl_url(bad)
+
+
+def test_resolve_source(hopper_file, tmp_path, monkeypatch):
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "d4rl-cache"))
+    local = resolve_source(hopper_file)
+    assert (local.kind, local.name, local.path) == ("path", "hopper-medium-replay-v2", hopper_file)
+    url = resolve_source("https://example.org/x/walker2d_expert-v2.hdf5")
+    assert (url.kind, url.name, url.path) == ("url", "walker2d-expert-v2", None)
+    name = resolve_source("hopper-medium-v2")
+    assert (name.kind, name.uri, name.path) == ("d4rl", d4rl_url("hopper-medium-v2"), None)
+    write_hdf5(tmp_path / "d4rl-cache" / "hopper_medium-v2.hdf5", d4rl_arrays())  # D4RL's own cache is used
+    assert resolve_source("hopper-medium-v2").path == tmp_path / "d4rl-cache" / "hopper_medium-v2.hdf5"
+    with pytest.raises(FileNotFoundError):
+        resolve_source(tmp_path / "nope.hdf5")
+    with pytest.raises(ValueError, match="D4RL"):
+        resolve_source("not-a-dataset")
+
+
+# ---------------------------------------------------------------- import
+
+
+def test_local_import_splits_episodes_and_keeps_rewards(hopper_file, tmp_path):
+    arrays = d4rl_arrays()
+    ds = import_d4rl(hopper_file, tmp_path / "out")
+    _, _, lengths = ds.episode_bounds()
+    assert lengths.tolist() == [5, 7, 4, 6]  # terminal, timeout, jump, end of file
+    ends = np.cumsum(lengths) - 1
+    assert np.flatnonzero(ds.column("terminal")).tolist() == [ends[0]]
+    assert np.flatnonzero(ds.column("timeout")).tolist() == ends[1:].tolist()  # cut episodes are timeouts
+    np.testing.assert_array_equal(ds.column("reward"), arrays["rewards"])
+    np.testing.assert_array_equal(ds.column("observation"), arrays["observations"])
+    np.testing.assert_array_equal(ds.column("next_observation"), arrays["next_observations"])
+    np.testing.assert_array_equal(ds.column("action"), arrays["actions"])
+
+    meta = read_dataset(tmp_path / "out").meta
+    hopper = env_info("hopper")
+    assert (meta.name, meta.env_id, meta.obs_dim, meta.act_dim) == ("hopper-medium-replay-v2", "Hopper-v5", 11, 3)
+    assert (meta.episodes, meta.transitions) == (4, 22)
+    assert (meta.ref_min_score, meta.ref_max_score) == (hopper.ref_min_score, hopper.ref_max_score)
+    assert meta.source == {
+        "kind": "d4rl", "uri": str(hopper_file), "sha256": sha(hopper_file.read_bytes()),
+        "next_observations": "file", "dropped_transitions": 0,
+    }
+    assert meta.created_by["config_hash"] and meta.created_by["config"]["sha256"] == meta.source["sha256"]
+
+
+def test_import_by_url_downloads_then_imports(server, hopper_file, tmp_path):
+    server.files["d/hopper_medium_replay-v2.hdf5"] = hopper_file.read_bytes()
+    url = server.url("d/hopper_medium_replay-v2.hdf5")
+    seen = []
+    ds = import_d4rl(url, tmp_path / "out", sha256=sha(hopper_file.read_bytes()), progress=lambda d, t: seen.append(d))
+    local = import_d4rl(hopper_file, tmp_path / "local")
+    assert ds.table.equals(local.table)
+    assert ds.meta.name == "hopper-medium-replay-v2" and ds.meta.env_id == "Hopper-v5"
+    assert ds.meta.source["uri"] == url and ds.meta.source["sha256"] == sha(hopper_file.read_bytes())
+    assert seen[-1] == hopper_file.stat().st_size
+    assert (downloads_dir() / cache_name(url)).read_bytes() == hopper_file.read_bytes()
+
+
+def test_import_by_d4rl_name(server, hopper_file, tmp_path, monkeypatch):
+    monkeypatch.setattr(d4rl, "D4RL_BASE_URL", server.url("gym_mujoco_v2"))
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "no-d4rl-cache"))
+    server.files["gym_mujoco_v2/hopper_medium_replay-v2.hdf5"] = hopper_file.read_bytes()
+    with pytest.raises(DownloadError, match="checksum"):
+        import_d4rl("hopper-medium-replay-v2", tmp_path / "bad", sha256="f" * 64)
+    assert not (tmp_path / "bad").exists()
+    ds = import_d4rl("hopper-medium-replay-v2", tmp_path / "out")
+    assert server.requests[-1]["path"] == "/gym_mujoco_v2/hopper_medium_replay-v2.hdf5"
+    assert (ds.meta.name, ds.meta.episodes) == ("hopper-medium-replay-v2", 4)
+    assert ds.meta.source["uri"] == d4rl.d4rl_url("hopper-medium-replay-v2")
+
+
+def test_without_next_observations_drops_transitions_it_cannot_complete(tmp_path):
+    arrays = d4rl_arrays([(5, "terminal"), (7, "timeout"), (6, "none")])
+    obs = arrays["observations"]
+    del arrays["next_observations"]
+    ds = import_d4rl(write_hdf5(tmp_path / "hopper_expert-v2.hdf5", arrays), tmp_path / "out")
+    # the timeout row (11) and the file's last row (17) have no s_{t+1}: dropped
+    keep = np.setdiff1d(np.arange(18), [11, 17])
+    assert ds.episode_bounds()[2].tolist() == [5, 6, 5]
+    np.testing.assert_array_equal(ds.column("observation"), obs[keep])
+    np.testing.assert_array_equal(ds.column("reward"), arrays["rewards"][keep])
+    expected_next = obs[keep + 1].copy()
+    expected_next[4] = obs[4]  # terminal: placeholder s_{t+1} := s_t
+    np.testing.assert_array_equal(ds.column("next_observation"), expected_next)
+    assert np.flatnonzero(ds.column("terminal")).tolist() == [4]
+    assert np.flatnonzero(ds.column("timeout")).tolist() == [10, 15]
+    assert ds.meta.source["next_observations"] == "derived" and ds.meta.source["dropped_transitions"] == 2
+
+
+def test_truncated_hdf5_is_a_clear_error(hopper_file, tmp_path):
+    data = hopper_file.read_bytes()
+    hopper_file.write_bytes(data[: len(data) // 2])
+    with pytest.raises(DatasetError) as err:
+        import_d4rl(hopper_file, tmp_path / "out")
+    assert err.value.path == hopper_file and str(hopper_file) in str(err.value)
+    assert "truncated or corrupt" in err.value.problem
+    assert not (tmp_path / "out").exists()
+
+
+def test_empty_file(tmp_path):
+    empty = tmp_path / "hopper_medium-v2.hdf5"
+    empty.write_bytes(b"")
+    with pytest.raises(DatasetError) as err:
+        import_d4rl(empty, tmp_path / "out")
+    assert err.value.path == empty and "empty file" in err.value.problem
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreadable_download_is_not_cached(server, tmp_path):
+    server.files["hopper_medium-v2.hdf5"] = b"<html>not found</html>"
+    with pytest.raises(DatasetError, match="cached download was deleted"):
+        import_d4rl(server.url("hopper_medium-v2.hdf5"), tmp_path / "out")
+    assert not (downloads_dir() / "hopper_medium-v2.hdf5").exists()
+    assert not (tmp_path / "out").exists()
+
+
+def test_nan_in_observations(tmp_path):
+    arrays = d4rl_arrays()
+    arrays["observations"][9, 2] = np.nan
+    file = write_hdf5(tmp_path / "hopper_medium-v2.hdf5", arrays)
+    with pytest.raises(DatasetError, match=r"'observations' has NaN or inf \(first at row 9\)") as err:
+        import_d4rl(file, tmp_path / "out")
+    assert err.value.path == file
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("key", ["actions", "timeouts", "next_observations"])
+def test_mismatched_lengths_name_the_key(tmp_path, key):
+    arrays = d4rl_arrays()
+    arrays[key] = arrays[key][:-1]
+    file = write_hdf5(tmp_path / "hopper_medium-v2.hdf5", arrays)
+    with pytest.raises(DatasetError, match=f"'{key}' has 21 rows but 'observations' has 22"):
+        import_d4rl(file, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_key(tmp_path):
+    arrays = d4rl_arrays()
+    del arrays["timeouts"]
+    with pytest.raises(DatasetError, match=r"missing keys \['timeouts'\]"):
+        import_d4rl(write_hdf5(tmp_path / "hopper_medium-v2.hdf5", arrays), tmp_path / "out")
+
+
+def test_env_inference_and_dimension_check(tmp_path):
+    file = write_hdf5(tmp_path / "my-logs.hdf5", d4rl_arrays())
+    with pytest.raises(ValueError, match="pass env_id"):
+        import_d4rl(file, tmp_path / "out")
+    with pytest.raises(DatasetError, match="Walker2d-v5 has 17/6"):
+        import_d4rl(file, tmp_path / "out", env_id="Walker2d-v5")
+    with pytest.raises(ValueError, match="unknown environment"):
+        import_d4rl(file, tmp_path / "out", env_id="Pong-v5")
+    assert not (tmp_path / "out").exists()
+    ds = import_d4rl(file, tmp_path / "out", env_id="Hopper-v5")
+    assert (ds.meta.name, ds.meta.env_id) == ("my-logs", "Hopper-v5")
+    with pytest.raises(FileExistsError):
+        import_d4rl(file, tmp_path / "out", env_id="Hopper-v5")
+    assert import_d4rl(file, tmp_path / "out", env_id="hopper", overwrite=True).meta.transitions == 22
+
+
+def test_local_checksum_is_checked(hopper_file, tmp_path):
+    with pytest.raises(DatasetError, match="checksum mismatch"):
+        import_d4rl(hopper_file, tmp_path / "out", sha256="a" * 64)
+    ds = import_d4rl(hopper_file, tmp_path / "out", sha256=sha(hopper_file.read_bytes()).upper())
+    assert ds.meta.transitions == 22
+
+
+# ---------------------------------------------------------------- the command line
+
+
+def test_cli_import_by_url_then_wrong_checksum_exits_2(server, hopper_file, tmp_path):
+    from typer.testing import CliRunner
+
+    from otpipe.cli import app
+
+    runner = CliRunner()
+    server.files["hopper_medium_replay-v2.hdf5"] = hopper_file.read_bytes()
+    url = server.url("hopper_medium_replay-v2.hdf5")
+    ok = runner.invoke(app, ["data", "import", "d4rl", url, "--out", str(tmp_path / "ok")])
+    assert ok.exit_code == 0, ok.output
+    assert read_dataset(tmp_path / "ok").meta.env_id == "Hopper-v5"
+    bad = runner.invoke(app, ["data", "import", "d4rl", url, "--out", str(tmp_path / "bad"), "--sha256", "0" * 64])
+    assert bad.exit_code == 2 and "sha256" in bad.output.lower()
+    assert not (tmp_path / "bad").exists()
