@@ -1,0 +1,21 @@
+# The embedded default: `make demo` runs this.  A generated hopper-medium-expert of
+# about 100 episodes, its best episode as the one expert demo, OT labels and a short
+# IQL budget, next to IQL on the true rewards.
+name: quickstart
+dataset:
+  make: hopper-medium-expert
+  transitions: 60000
+  seed: 0
+experts:
+  top_k: 1
+methods:
+  - {labeller: ot, learner: iql}
+  - {labeller: "true", learner: iql}
+labellers:
+  ot: {epsilon: 0.01, alpha: 5.0, beta: 5.0, cost: cosine, atoms: obs}
+learners:
+  iql: {}
+steps: 10000
+seeds: [0]
+episodes_per_shard: 25
+evaluation: {episodes: 5, seed: 0}

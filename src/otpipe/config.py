@@ -1,0 +1,109 @@
+"""Typed pipeline configs read from `conf/*.yaml`, with dotted-key overrides.
+
+A pipeline config says where the data comes from, how experts are chosen, which
+(labeller, learner) pairs to run and how to evaluate them.  Labeller and learner
+parameters are plain mappings validated by the labeller / learner they belong to,
+so that adding a method needs no change here.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class DatasetConfig(Strict):
+    """Exactly one of `make` (a generated dataset) or `path` (an existing dataset folder)."""
+
+    make: str | None = None
+    path: str | None = None
+    transitions: int | None = None
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.make is None) == (self.path is None):
+            raise ValueError("dataset: give exactly one of 'make' or 'path'")
+        return self
+
+
+class ExpertsConfig(Strict):
+    """`top_k` episodes of the dataset, or every episode of the `demo` dataset."""
+
+    top_k: int | None = 1
+    demo: str | None = None
+    rank_by: Literal["return", "antmaze"] = "return"
+
+    def spec(self) -> str:
+        return self.demo if self.demo else str(self.top_k)
+
+
+class MethodConfig(Strict):
+    labeller: str  # ot | true | (baselines later); `none` for learners that need no labels
+    learner: str = "iql"
+
+    @property
+    def name(self) -> str:
+        return f"{self.learner}+{self.labeller}"
+
+
+class EvaluationConfig(Strict):
+    episodes: int = 10
+    seed: int = 0
+
+
+class PipelineConfig(Strict):
+    name: str
+    dataset: DatasetConfig
+    experts: ExpertsConfig = ExpertsConfig()
+    methods: list[MethodConfig] = Field(default_factory=lambda: [MethodConfig(labeller="ot")])
+    labellers: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    learners: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    steps: int = 100_000
+    seeds: list[int] = Field(default_factory=lambda: [0])
+    episodes_per_shard: int = 50
+    evaluation: EvaluationConfig = EvaluationConfig()
+
+    def labeller_params(self, method: str) -> dict[str, Any]:
+        return dict(self.labellers.get(method, {}))
+
+    def learner_params(self, algo: str) -> dict[str, Any]:
+        return dict(self.learners.get(algo, {}))
+
+
+def apply_overrides(data: dict, overrides: dict[str, Any] | None) -> dict:
+    """`{"dataset.transitions": 5000}` sets `data["dataset"]["transitions"]`."""
+    data = copy.deepcopy(data)
+    for dotted, value in (overrides or {}).items():
+        node = data
+        *parents, leaf = dotted.split(".")
+        for key in parents:
+            node = node.setdefault(key, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"override {dotted!r}: {key!r} is not a mapping")
+        node[leaf] = value
+    return data
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> PipelineConfig:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: config file not found") from None
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path}: invalid YAML ({err})") from err
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping at the top level")
+    try:
+        return PipelineConfig.model_validate(apply_overrides(data, overrides))
+    except Exception as err:  # pydantic's message lists every field at fault
+        raise ValueError(f"{path}: {err}") from err

@@ -1,0 +1,92 @@
+"""Result tables and plots (matplotlib, written to files; no display needed)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from otpipe.io import atomic_path
+
+COLUMNS = ("method", "normalized score", "± std", "seeds", "label corr (step)", "label corr (return)", "wall s")
+
+
+def _fmt(value, digits=1) -> str:
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return "-"
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
+
+
+def result_rows(results: Sequence[Mapping]) -> list[list[str]]:
+    """One row per method from flow results ({method, scores, label_quality, wall_s})."""
+    rows = []
+    for r in results:
+        scores = np.asarray(r["scores"], float)
+        quality = r.get("label_quality") or {}
+        rows.append([
+            r["method"],
+            _fmt(float(scores.mean())),
+            _fmt(float(scores.std())),
+            str(len(scores)),
+            _fmt(quality.get("step_correlation"), 3),
+            _fmt(quality.get("return_correlation"), 3),
+            _fmt(float(r["wall_s"]), 0),
+        ])
+    return rows
+
+
+def markdown_table(results: Sequence[Mapping]) -> str:
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(row) + " |" for row in result_rows(results)]
+    return "\n".join(lines) + "\n"
+
+
+def _save(fig, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=110, bbox_inches="tight")
+    return path
+
+
+def _figure():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_rewards_along_episode(labels: np.ndarray, true: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Labels and true rewards of one episode on twin axes (their scales differ)."""
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    ax.plot(true, color="tab:gray", lw=1, label="true reward")
+    ax.set_xlabel("step")
+    ax.set_ylabel("true reward")
+    ax2 = ax.twinx()
+    ax2.plot(labels, color="tab:blue", lw=1, label="label")
+    ax2.set_ylabel("label")
+    corr = np.corrcoef(labels, true)[0, 1] if len(labels) > 1 and np.std(labels) > 0 and np.std(true) > 0 else float("nan")
+    ax.set_title(f"{title} (correlation {corr:.3f})" if title else f"correlation {corr:.3f}")
+    fig.legend(loc="upper right")
+    out = _save(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
+def plot_learning_curves(histories: Mapping[str, Sequence[Mapping]], keys: Sequence[str], path: str | Path) -> Path:
+    """One panel per metric key, one line per run."""
+    plt = _figure()
+    keys = [k for k in keys if any(k in row for h in histories.values() for row in h)] or list(keys)[:1]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4 * len(keys), 3), squeeze=False)
+    for ax, key in zip(axes[0], keys):
+        for name, history in histories.items():
+            rows = [row for row in history if key in row]
+            ax.plot([row["step"] for row in rows], [row[key] for row in rows], label=name)
+        ax.set_title(key)
+        ax.set_xlabel("update")
+    axes[0][0].legend(fontsize=7)
+    out = _save(fig, Path(path))
+    plt.close(fig)
+    return out

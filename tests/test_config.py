@@ -1,0 +1,27 @@
+import pytest
+
+from otpipe.config import apply_overrides, load_config
+
+
+def test_quickstart_config_loads_and_overrides_apply():
+    cfg = load_config("conf/quickstart.yaml", {"steps": 7, "dataset.transitions": 123})
+    assert cfg.steps == 7 and cfg.dataset.transitions == 123
+    assert [m.name for m in cfg.methods] == ["iql+ot", "iql+true"]
+    assert cfg.labeller_params("ot")["epsilon"] == 0.01
+
+
+def test_errors_name_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\ndataset: {make: hopper-medium, path: also}\n")
+    with pytest.raises(ValueError, match="(?s)bad.yaml.*exactly one of"):
+        load_config(bad)
+    bad.write_text("name: x\ndataset: {make: hopper-medium}\nstepz: 3\n")
+    with pytest.raises(ValueError, match="stepz"):
+        load_config(bad)
+    with pytest.raises(FileNotFoundError, match="missing.yaml"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_override_into_a_scalar_is_refused():
+    with pytest.raises(ValueError, match="not a mapping"):
+        apply_overrides({"steps": 3}, {"steps.x": 1})

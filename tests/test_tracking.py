@@ -1,0 +1,28 @@
+from otpipe.tracking import Tracker, flatten, tracking_uri
+
+
+def test_default_store_is_sqlite_under_the_workspace(isolated_home, monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    assert tracking_uri() == f"sqlite:///{isolated_home / 'mlflow.db'}"
+
+
+def test_nested_runs_params_and_batched_metrics(isolated_home, tmp_path):
+    tracker = Tracker(f"sqlite:///{tmp_path / 'm.db'}")
+    parent = tracker.start_run("otpipe/test", "parent", params={"a": {"b": 1, "c": [1, 2]}})
+    child = tracker.start_run("otpipe/test", "child", parent_run_id=parent)
+    tracker.log_history(child, [{"step": i, "loss": 1.0 / (i + 1)} for i in range(1500)])
+    artifact = tmp_path / "note.txt"
+    artifact.write_text("hi")
+    tracker.log_artifact(child, artifact)
+    tracker.end_run(child)
+    tracker.end_run(parent)
+    runs = {r.info.run_name: r for r in tracker.find_runs("otpipe/test")}
+    assert runs["parent"].data.params == {"a.b": "1", "a.c": "[1, 2]"}
+    assert runs["child"].data.tags["mlflow.parentRunId"] == parent
+    history = tracker.client.get_metric_history(child, "loss")
+    assert len(history) == 1500 and history[-1].step == 1499
+    assert runs["child"].info.status == "FINISHED"
+
+
+def test_flatten_truncates_long_values():
+    assert flatten({"x": "y" * 600})["x"] == "y" * 500
