@@ -39,7 +39,8 @@ def flatten(tree: Any) -> dict[str, np.ndarray]:
 def save(path: str | os.PathLike, tree: Any, metadata: dict | None = None) -> Path:
     """Write `tree` to `path` atomically; `metadata` must be JSON-serialisable."""
     path = Path(path)
-    arrays = {k: np.ascontiguousarray(v) for k, v in flatten(tree).items()}
+    # np.ascontiguousarray would turn 0-d arrays into shape (1,); asarray keeps scalars scalar.
+    arrays = {k: np.asarray(v, order="C") for k, v in flatten(tree).items()}
     meta = {"otpipe": json.dumps(metadata or {}, sort_keys=True)}
     with atomic_path(path) as tmp:
         save_file(arrays, str(tmp), metadata=meta)
@@ -67,6 +68,8 @@ def load(path: str | os.PathLike, template: Any) -> Any:
         if key not in arrays:
             raise ValueError(f"{path}: checkpoint has no array {key!r}")
         value = arrays[key]
+        if value.shape == (1,) and np.shape(like) == ():
+            value = value.reshape(())  # scalars written as (1,) by otpipe 0.1.0 before a fix
         if value.shape != np.shape(like):
             raise ValueError(
                 f"{path}: array {key!r} has shape {value.shape}, expected {np.shape(like)}"

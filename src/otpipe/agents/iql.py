@@ -1,0 +1,219 @@
+"""Implicit Q-learning (Kostrikov, Nair & Levine 2021), after ikostrikov's implementation.
+
+Pure functions over an `IQLState` pytree.  One update, in the paper's order:
+
+1. V: expectile regression of V(s) towards min of the *target* twin Q(s, a);
+2. actor: advantage-weighted log-likelihood of the dataset action, weight
+   `exp(temperature * (Q_target(s, a) - V(s)))` clipped at `max_weight`, V the new one;
+3. Q: regression of both Q(s, a) towards `r + discount * mask * V(s')`, V the new one;
+4. the target Q tracks Q by Polyak averaging.
+
+`IQL` wraps these for the shared fused loop (`otpipe.agents.loop`); `prepare_data`
+turns a labelled dataset into the arrays they train on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import flax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from otpipe.agents.loop import Learner
+from otpipe.agents.networks import Critic, GaussianPolicy, TwinCritic, gaussian_log_prob
+
+REWARD_SCALINGS = ("locomotion", "antmaze", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class IQLConfig:
+    """Defaults are the IQL paper's locomotion settings (REFERENCE.md section 3).
+
+    AntMaze: `expectile=0.9, temperature=10.0, reward_scaling="antmaze"`.
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    value_lr: float = 3e-4
+    expectile: float = 0.7
+    temperature: float = 3.0  # beta of the advantage weight
+    max_weight: float = 100.0  # the advantage weight is clipped here
+    discount: float = 0.99
+    tau: float = 0.005
+    batch_size: int = 256
+    # The actor's learning rate decays to zero on a cosine over this many updates;
+    # `otpipe.agents.train.train` sets it to the run's steps.
+    max_steps: int = 1_000_000
+    dropout: float | None = None  # Adroit/Kitchen use 0.1; not supported by the shared networks yet
+    reward_scaling: str = "locomotion"  # "locomotion": r * 1000 / (max - min return); "antmaze": r - 1
+    action_clip: float = 1.0 - 1e-5  # keeps dataset actions inside the tanh-mean policy's reach
+
+
+@flax.struct.dataclass
+class IQLState:
+    actor: dict
+    critic: dict
+    target_critic: dict
+    value: dict
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    value_opt: optax.OptState
+    steps: jnp.ndarray
+
+
+def expectile_loss(diff: jnp.ndarray, expectile: float) -> jnp.ndarray:
+    """Asymmetric squared error |expectile - 1(diff < 0)| * diff**2, elementwise."""
+    weight = jnp.where(diff > 0, expectile, 1.0 - expectile)
+    return weight * diff**2
+
+
+def advantage_weights(q: jnp.ndarray, v: jnp.ndarray, temperature: float, max_weight: float) -> jnp.ndarray:
+    return jnp.minimum(jnp.exp(temperature * (q - v)), max_weight)
+
+
+def networks(act_dim: int, cfg: IQLConfig):
+    actor = GaussianPolicy(act_dim, cfg.hidden, state_dependent_std=False, tanh_mean=True)
+    return actor, TwinCritic(cfg.hidden), Critic(cfg.hidden)
+
+
+def optimizers(cfg: IQLConfig):
+    actor_tx = optax.adam(optax.cosine_decay_schedule(cfg.actor_lr, cfg.max_steps))
+    return actor_tx, optax.adam(cfg.critic_lr), optax.adam(cfg.value_lr)
+
+
+def init(key, obs_dim: int, act_dim: int, cfg: IQLConfig = IQLConfig()) -> IQLState:
+    if cfg.dropout:
+        raise ValueError("IQLConfig.dropout is not supported yet: the shared GaussianPolicy has no dropout")
+    if cfg.reward_scaling not in REWARD_SCALINGS:
+        raise ValueError(f"reward_scaling={cfg.reward_scaling!r}; expected one of {REWARD_SCALINGS}")
+    actor_net, critic_net, value_net = networks(act_dim, cfg)
+    k_actor, k_critic, k_value = jax.random.split(key, 3)
+    obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+    actor = actor_net.init(k_actor, obs)["params"]
+    critic = critic_net.init(k_critic, obs, act)["params"]
+    value = value_net.init(k_value, obs)["params"]
+    actor_tx, critic_tx, value_tx = optimizers(cfg)
+    return IQLState(
+        actor=actor,
+        critic=critic,
+        target_critic=jax.tree_util.tree_map(jnp.copy, critic),  # distinct buffers: the state is donated
+        value=value,
+        actor_opt=actor_tx.init(actor),
+        critic_opt=critic_tx.init(critic),
+        value_opt=value_tx.init(value),
+        steps=jnp.zeros((), jnp.int32),
+    )
+
+
+def update(state: IQLState, batch: dict, cfg: IQLConfig) -> tuple[IQLState, dict]:
+    actor_net, critic_net, value_net = networks(batch["action"].shape[-1], cfg)
+    actor_tx, critic_tx, value_tx = optimizers(cfg)
+    obs, action = batch["observation"], batch["action"]
+    target_q = critic_net.apply({"params": state.target_critic}, obs, action).min(0)
+
+    def value_loss(params):
+        v = value_net.apply({"params": params}, obs)
+        return expectile_loss(target_q - v, cfg.expectile).mean(), v
+
+    (v_loss, v), grads = jax.value_and_grad(value_loss, has_aux=True)(state.value)
+    upd, value_opt = value_tx.update(grads, state.value_opt, state.value)
+    value = optax.apply_updates(state.value, upd)
+
+    v_new = value_net.apply({"params": value}, obs)
+    weights = advantage_weights(target_q, v_new, cfg.temperature, cfg.max_weight)
+
+    def actor_loss(params):
+        mean, log_std = actor_net.apply({"params": params}, obs)
+        return -(weights * gaussian_log_prob(mean, log_std, action)).mean()
+
+    a_loss, grads = jax.value_and_grad(actor_loss)(state.actor)
+    upd, actor_opt = actor_tx.update(grads, state.actor_opt, state.actor)
+    actor = optax.apply_updates(state.actor, upd)
+
+    next_v = value_net.apply({"params": value}, batch["next_observation"])
+    target = batch["reward"] + cfg.discount * batch["mask"] * next_v
+
+    def critic_loss(params):
+        q = critic_net.apply({"params": params}, obs, action)
+        return ((q - target) ** 2).sum(0).mean(), q
+
+    (c_loss, q), grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
+    upd, critic_opt = critic_tx.update(grads, state.critic_opt, state.critic)
+    critic = optax.apply_updates(state.critic, upd)
+
+    target_critic = optax.incremental_update(critic, state.target_critic, cfg.tau)
+    new = IQLState(actor, critic, target_critic, value, actor_opt, critic_opt, value_opt, state.steps + 1)
+    info = {
+        "value_loss": v_loss,
+        "actor_loss": a_loss,
+        "critic_loss": c_loss,
+        "v": v.mean(),
+        "q1": q[0].mean(),
+        "q2": q[1].mean(),
+        "adv": (target_q - v_new).mean(),
+        "weight": weights.mean(),
+    }
+    return new, info
+
+
+def reward_scale(dataset) -> float:
+    """IQL's locomotion factor 1000 / (max - min episode return)."""
+    returns = dataset.episode_returns()["return"].to_numpy()
+    spread = float(returns.max() - returns.min())
+    if not np.isfinite(spread) or spread <= 0:
+        raise ValueError(
+            f"{dataset.path}: every episode has the same return ({float(returns[0])}), so the locomotion "
+            "reward scaling 1000 / (max - min return) is undefined; use reward_scaling='none'"
+        )
+    return 1000.0 / spread
+
+
+def prepare_data(dataset, cfg: IQLConfig = IQLConfig()) -> dict[str, np.ndarray]:
+    """The arrays IQL trains on: rewards scaled, `mask = 1 - terminal`, actions clipped.
+
+    Timeouts keep `mask = 1`: a time limit is no end of the MDP, so its value bootstraps.
+    Observations are not normalised (as in the paper).
+    """
+    if not dataset.labelled:
+        raise ValueError(f"{dataset.path}: dataset is unlabelled; label it first")
+    reward = dataset.column("reward").astype(np.float32)
+    if cfg.reward_scaling == "locomotion":
+        reward = reward * np.float32(reward_scale(dataset))
+    elif cfg.reward_scaling == "antmaze":
+        reward = reward - np.float32(1.0)
+    elif cfg.reward_scaling != "none":
+        raise ValueError(f"reward_scaling={cfg.reward_scaling!r}; expected one of {REWARD_SCALINGS}")
+    return {
+        "observation": dataset.column("observation").astype(np.float32),
+        "action": np.clip(dataset.column("action"), -cfg.action_clip, cfg.action_clip).astype(np.float32),
+        "reward": reward.astype(np.float32),
+        "mask": 1.0 - dataset.column("terminal").astype(np.float32),
+        "next_observation": dataset.column("next_observation").astype(np.float32),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class IQL(Learner):
+    """IQL for the shared loop: `train_offline(IQL(IQLConfig(...)), prepare_data(ds), steps)`."""
+
+    config: IQLConfig = IQLConfig()
+    name: ClassVar[str] = "iql"
+    policy_kind: ClassVar[str] = "gaussian-tanh-mean"
+    config_class: ClassVar[type] = IQLConfig
+
+    def prepare_data(self, dataset) -> dict[str, np.ndarray]:
+        return prepare_data(dataset, self.config)
+
+    def init(self, key, obs_dim, act_dim, data=None) -> IQLState:
+        return init(key, obs_dim, act_dim, self.config)
+
+    def update(self, state: IQLState, batch: dict) -> tuple[IQLState, dict]:
+        return update(state, batch, self.config)
+
+    def actor_params(self, state: IQLState) -> dict:
+        return state.actor
