@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 export OTPIPE_HOME ?= $(CURDIR)/.otpipe
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
-export PREFECT_HOME ?= $(OTPIPE_HOME)/prefect
+
 
 .PHONY: install demo test bench serve ui clean
 

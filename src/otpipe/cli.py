@@ -163,6 +163,79 @@ def export_minari_cmd(path: Path, dataset_id: str = typer.Option(..., "--id"), o
     console.print(f"exported {path} as Minari dataset {dataset_id}")
 
 
+# ---------------------------------------------------------------- label, train, evaluate
+
+
+@app.command("label")
+def label_cmd(
+    dataset: Path,
+    out: Path = typer.Option(..., help="labelled dataset folder to create"),
+    method: str = typer.Option("ot", help="labeller: ot | true"),
+    experts: str = typer.Option("1", help="K for the top-K episodes of DATASET, or a demo dataset folder"),
+    param: list[str] = typer.Option([], "--param", help="labeller parameter KEY=JSON, e.g. --param epsilon=0.02"),
+    overwrite: bool = typer.Option(False),
+) -> None:
+    """Label DATASET's rewards against expert demonstrations."""
+    from otpipe.labelling.label import label_dataset
+
+    with user_errors():
+        params = {k: json.loads(v) for k, v in (p.split("=", 1) for p in param)}
+        labelled = label_dataset(dataset, out, method=method, experts=experts, params=params, overwrite=overwrite)
+    quality = labelled.meta.extra.get("label_quality")
+    console.print(f"labelled {labelled.meta.transitions:,} transitions with {method} into {out}")
+    if quality:
+        console.print(
+            f"correlation with the true rewards: per step {quality['step_correlation']:.3f}, "
+            f"per episode return {quality['return_correlation']:.3f}"
+        )
+
+
+@app.command("train")
+def train_cmd(
+    dataset: Path,
+    out: Path = typer.Option(..., help="run folder (resumed if it holds checkpoints)"),
+    algo: str = typer.Option("iql"),
+    steps: int = typer.Option(100_000),
+    seed: int = typer.Option(0),
+    param: list[str] = typer.Option([], "--param", help="learner parameter KEY=JSON, e.g. --param expectile=0.9"),
+    eval_every: Optional[int] = typer.Option(None, help="evaluate every N updates"),
+    log_every: int = typer.Option(1000),
+) -> None:
+    """Train an offline learner on a labelled dataset."""
+    from otpipe.agents.train import train
+
+    with user_errors():
+        config = {k: json.loads(v) for k, v in (p.split("=", 1) for p in param)}
+        with step_progress(f"training {algo}", steps) as progress:
+            task = progress.add_task(algo, total=steps)
+            summary = train(
+                dataset, out, algo=algo, steps=steps, seed=seed, config=config, eval_every=eval_every, log_every=log_every,
+                on_log=lambda rec: progress.update(task, completed=rec["step"]),
+            )
+    console.print(f"trained {algo} for {steps:,} updates ({summary.get('updates_per_s', 0):.0f}/s) into {out}")
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    run_dir: Path,
+    episodes: int = typer.Option(10),
+    seed: int = typer.Option(0),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """Roll a trained policy out in its MuJoCo env: mean/std return and normalized score."""
+    from otpipe.agents.train import evaluate_run
+
+    with user_errors():
+        result = evaluate_run(run_dir, episodes=episodes, seed=seed)
+    if as_json:
+        print_json(result.as_dict())
+    else:
+        Console().print(
+            f"{run_dir}: return {result.mean_return:.1f} ± {result.std_return:.1f} over {episodes} episodes, "
+            f"normalized score {result.normalized_score:.1f} ± {result.normalized_std:.1f}"
+        )
+
+
 # ---------------------------------------------------------------- policies
 
 

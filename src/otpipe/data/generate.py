@@ -109,6 +109,7 @@ def make_dataset(
     seed: int = 0,
     policy_dir: Path | None = None,
     overwrite: bool = False,
+    episodes_per_shard: int = 100,
     on_progress: Callable[[int], None] | None = None,
 ) -> Dataset:
     """Generate the dataset `name` (e.g. `hopper-medium-expert`) into the folder `out`."""
@@ -138,4 +139,4 @@ def make_dataset(
         source={"kind": "generated", "policies": sources, "seed": seed},
         created_by=created_by(config),
     )
-    return write_dataset(out, make_table(**merged), meta, overwrite=overwrite)
+    return write_dataset(out, make_table(**merged), meta, overwrite=overwrite, episodes_per_shard=episodes_per_shard)

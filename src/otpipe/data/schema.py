@@ -247,6 +247,18 @@ def read_dataset(path: str | Path, validate: bool = True) -> Dataset:
     return Dataset(meta, table, path)
 
 
+def read_shard(dataset_dir: str | Path, shard: str | Path) -> Dataset:
+    """One Parquet shard of a dataset as a validated dataset of its own."""
+    meta = read_meta(dataset_dir)
+    table = read_parquet(shard)
+    check_schema(table.schema, meta.obs_dim, meta.act_dim, shard)
+    meta = dataclasses.replace(
+        meta, episodes=len(np.unique(table.column("episode_id").to_numpy())), transitions=table.num_rows
+    )
+    validate_table(table, meta, shard)
+    return Dataset(meta, table, Path(shard))
+
+
 def check_schema(schema: pa.Schema, obs_dim: int | None, act_dim: int | None, where: str | Path) -> tuple[int, int]:
     """Check the contract's columns and types; returns the (obs_dim, act_dim) found."""
     expected = arrow_schema(obs_dim or 1, act_dim or 1)

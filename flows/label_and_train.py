@@ -1,0 +1,121 @@
+"""label-and-train: dataset -> experts -> labels (mapped over shards) -> train -> evaluate -> report.
+
+Wiring only: every step is a cached task in `tasks/`; this flow orders them and
+records what they produced in MLflow (one experiment per pipeline, a parent run per
+flow run, a nested run per method and seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from prefect import flow
+
+from otpipe import workspace
+from otpipe.config import MethodConfig, PipelineConfig, load_config
+from otpipe.data.schema import read_dataset, read_meta, shard_paths
+from otpipe.report import markdown_table, plot_learning_curves, plot_rewards_along_episode
+from otpipe.tracking import Tracker
+from tasks.caching import run_cached, submit_cached
+from tasks.data import prepare_dataset, reshard_dataset, select_experts_task
+from tasks.label import label_shard, merge_labels
+from tasks.train import evaluate_policy, train_policy
+
+DEFAULT_CONFIG = "conf/quickstart.yaml"
+NO_LABELS = "none"  # learners such as BC and DemoDICE read the experts directly
+
+
+def dataset_step(cfg: PipelineConfig) -> Path:
+    if cfg.dataset.make:
+        return Path(run_cached(prepare_dataset, make=cfg.dataset.make, transitions=cfg.dataset.transitions, seed=cfg.dataset.seed, episodes_per_shard=cfg.episodes_per_shard))
+    return Path(run_cached(reshard_dataset, dataset=Path(cfg.dataset.path), episodes_per_shard=cfg.episodes_per_shard))
+
+
+def label_step(dataset: Path, experts: Path, method: MethodConfig, cfg: PipelineConfig) -> Path:
+    params = cfg.labeller_params(method.labeller)
+    futures = [submit_cached(label_shard, dataset=dataset, shard=shard, experts=experts, method=method.labeller, params=params) for shard in shard_paths(dataset)]
+    labels = [Path(f.result()) for f in futures]
+    return Path(run_cached(merge_labels, dataset=dataset, labels=labels, experts=experts, method=method.labeller, params=params))
+
+
+def record_method(tracker: Tracker, experiment: str, parent: str, method: MethodConfig, labelled: Path, runs: list[tuple[int, Path, Path]], cfg: PipelineConfig, wall_s: float, report_dir: Path) -> dict:
+    """One nested MLflow run per method (labels) and per seed (training + evaluation)."""
+    meta = read_meta(labelled)
+    quality = meta.extra.get("label_quality")
+    method_run = tracker.start_run(experiment, method.name, params={"labeller": method.labeller, "learner": method.learner, "labeller_params": cfg.labeller_params(method.labeller), "learner_params": cfg.learner_params(method.learner)}, parent_run_id=parent)
+    if quality:
+        tracker.log_metrics(method_run, {f"label_{k}": v for k, v in quality.items() if v is not None})
+    if method.labeller not in ("true", NO_LABELS) and "true_reward" in read_dataset(labelled, validate=False).table.column_names:
+        ds = read_dataset(labelled, validate=False)
+        ids, starts, lengths = ds.episode_bounds()
+        longest = int(lengths.argmax())
+        sl = slice(int(starts[longest]), int(starts[longest] + lengths[longest]))
+        plot = plot_rewards_along_episode(ds.column("reward")[sl], ds.column("true_reward")[sl], report_dir / f"{method.name}-rewards.png", f"{method.name}, episode {ids[longest]}")
+        tracker.log_artifact(method_run, plot)
+    scores, histories = [], {}
+    for seed, run_dir, eval_file in runs:
+        evaluation = json.loads(eval_file.read_text())
+        history = [json.loads(line) for line in (run_dir / "history.jsonl").read_text().splitlines()]
+        seed_run = tracker.start_run(experiment, f"{method.name}/seed{seed}", params={"seed": seed, "steps": cfg.steps, "run_dir": str(run_dir)}, parent_run_id=method_run)
+        tracker.log_history(seed_run, history)
+        tracker.log_metrics(seed_run, {k: evaluation[k] for k in ("mean_return", "std_return", "normalized_score")}, step=cfg.steps)
+        tracker.end_run(seed_run)
+        scores.append(evaluation["normalized_score"])
+        histories[f"seed{seed}"] = history
+    curves = plot_learning_curves(histories, [k for k in histories[next(iter(histories))][0] if k != "step"][:4], report_dir / f"{method.name}-curves.png")
+    tracker.log_artifact(method_run, curves)
+    tracker.log_metrics(method_run, {"normalized_score_mean": sum(scores) / len(scores), "wall_s": wall_s})
+    tracker.end_run(method_run)
+    return {"method": method.name, "scores": scores, "label_quality": quality, "wall_s": wall_s, "labelled_dataset": str(labelled)}
+
+
+@flow(name="label-and-train", log_prints=True)
+def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None) -> dict:
+    """Run every (labeller, learner) pair of the pipeline config on one dataset and its experts."""
+    cfg = load_config(config, overrides)
+    tracker = Tracker()
+    experiment = f"otpipe/{cfg.name}"
+    parent = tracker.start_run(experiment, f"label-and-train {time.strftime('%Y-%m-%d %H:%M:%S')}", params=cfg.model_dump(), tags={"config_file": config})
+    try:
+        t0 = time.time()
+        dataset = dataset_step(cfg)
+        experts = Path(run_cached(select_experts_task, dataset=dataset, top_k=None if cfg.experts.demo else cfg.experts.top_k, demo=Path(cfg.experts.demo) if cfg.experts.demo else None, rank_by=cfg.experts.rank_by))
+        tracker.log_metrics(parent, {"dataset_transitions": read_meta(dataset).transitions, "dataset_episodes": read_meta(dataset).episodes, "prepare_s": time.time() - t0})
+        report_dir = workspace.subdir("reports", cfg.name)
+        results = []
+        for method in cfg.methods:
+            start = time.time()
+            labelled = label_step(dataset, experts, method, cfg) if method.labeller != NO_LABELS else dataset
+            runs = []
+            for seed in cfg.seeds:
+                run_dir = Path(run_cached(train_policy, dataset=labelled, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
+                eval_file = Path(run_cached(evaluate_policy, run=run_dir, episodes=cfg.evaluation.episodes, seed=cfg.evaluation.seed + seed))
+                runs.append((seed, run_dir, eval_file))
+            results.append(record_method(tracker, experiment, parent, method, labelled, runs, cfg, time.time() - start, report_dir))
+        table = markdown_table(results)
+        (report_dir / "results.md").write_text(table)
+        (report_dir / "results.json").write_text(json.dumps(results, indent=2))
+        tracker.log_artifact(parent, report_dir / "results.md")
+        tracker.log_artifact(parent, Path(config))
+        print(table)
+        tracker.end_run(parent)
+        return {"results": results, "mlflow_run_id": parent, "report": str(report_dir / "results.md")}
+    except BaseException:
+        tracker.end_run(parent, "FAILED")
+        raise
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Run the label-and-train flow once, locally.")
+    parser.add_argument("--config", default=DEFAULT_CONFIG)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=JSON", help="override, e.g. --set steps=2000")
+    args = parser.parse_args()
+    overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
+    label_and_train(args.config, overrides)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,479 @@
+"""Optimal-transport reward labelling (OTR; Luo et al., ICLR 2023).
+
+The pipeline, each stage replaceable on its own:
+
+    atoms (`atoms`)  ->  cost (`costs.py`)  ->  plan (`sinkhorn.py`)
+      ->  per-step cost  c_t = sum_j P_tj C_tj  ->  squashing  r_t = alpha exp(-beta T c_t / d)
+
+An episode of T atoms (weights 1/T) is matched against an expert trajectory of T_e
+atoms (weights 1/T_e) by entropic OT at absolute epsilon, solved to convergence.  With
+several experts each episode keeps the rewards of the expert giving it the largest
+reward sum.  Unlike the reference implementation, episodes are not padded to 1000
+atoms of weight 1/1000 (which leaves short episodes with mass T/1000 and a balanced
+solver that cannot converge); the scale uses the real T, so for T = 1000 the two agree.
+
+`ot_label` returns an `OTResult` with the rewards and, per episode and expert, whether
+the solve converged; `ot_rewards` returns only the rewards and warns
+(`OTConvergenceWarning`) about every episode whose plan did not converge.
+`label_dataset_ot` labels a whole `Dataset` and returns per-row rewards in table order.
+
+Shapes: episodes and experts are padded with zero-weight atoms to a few bucket lengths
+(powers of two up to `pad_multiple`, multiples of it above) so that jit compiles a few
+shapes only, and episodes of one bucket are solved together under `vmap`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pyarrow as pa
+
+from otpipe.data.schema import Dataset, vectors_to_numpy
+from otpipe.labelling.costs import CostFn, get_cost
+from otpipe.labelling.sinkhorn import DEFAULT_THRESHOLD, Sinkhorn, SinkhornOutput
+
+ATOM_KINDS = ("obs", "obs+action", "obs+next_obs")
+MAX_BATCH_ELEMENTS = 1 << 26  # cost-matrix entries per vmapped call (256 MB of float32)
+
+
+class OTConvergenceWarning(RuntimeWarning):
+    """Some episode's transport plan did not reach the marginal-error threshold."""
+
+
+# ---------------------------------------------------------------------------- config
+
+
+@dataclasses.dataclass(frozen=True)
+class OTConfig:
+    """OTR's hyperparameters; the defaults are the published MuJoCo ones.
+
+    epsilon: entropic regularisation, absolute (not scaled by the cost).
+    alpha, beta: squashing `r = alpha * exp(-beta * T * c / d)`.  AntMaze used
+      alpha = 5, beta = 1 and `divide_by_dim=False`.  For `squashing="linear"`
+      (`r = alpha * (-c)`) the published alpha is 10, not 5: set it explicitly.
+    cost: a name in `costs.COSTS` ("cosine", "euclidean", "sqeuclidean").
+    atoms: what a time step is represented by, one of `ATOM_KINDS`.
+    squashing: a name in `SQUASHINGS` ("exp", "linear").
+    divide_by_dim: divide the exponent by the atom dimension d (MuJoCo yes, AntMaze no).
+    threshold: L1 marginal error at which the solver stops; `None` runs exactly
+      `max_iterations` (the reference's setting is `OTConfig.reference()`).
+    max_iterations: safety cap on Sinkhorn iterations (the exact count without threshold).
+    check_every: iterations between two marginal-error evaluations.
+    pad_multiple: bucket granularity for padding (see `bucket_length`).
+    batch_size: most episodes of one bucket solved together in one vmapped call;
+      `None` picks 1 on CPU (XLA already spreads one problem over the cores, and a
+      vmapped loop runs until its slowest member converges: 8 at once measured 2x
+      slower per episode here) and 16 on accelerators.  Capped so that one batch's
+      cost matrices hold at most `MAX_BATCH_ELEMENTS` numbers.
+    """
+
+    epsilon: float = 0.01
+    alpha: float = 5.0
+    beta: float = 5.0
+    cost: str = "cosine"
+    atoms: str = "obs"
+    squashing: str = "exp"
+    divide_by_dim: bool = True
+    threshold: float | None = 1e-6
+    max_iterations: int = 10_000
+    check_every: int = 10
+    pad_multiple: int = 64
+    batch_size: int | None = None
+
+    def __post_init__(self):
+        if not self.epsilon > 0:
+            raise ValueError(f"epsilon must be positive, got {self.epsilon}")
+        if self.atoms not in ATOM_KINDS:
+            raise ValueError(f"unknown atoms {self.atoms!r}; expected one of {ATOM_KINDS}")
+        if self.squashing not in SQUASHINGS:
+            raise ValueError(f"unknown squashing {self.squashing!r}; expected one of {sorted(SQUASHINGS)}")
+        get_cost(self.cost)
+        if self.pad_multiple < 1 or (self.batch_size is not None and self.batch_size < 1):
+            raise ValueError("pad_multiple and batch_size must be >= 1")
+        self.solver()  # validates threshold / max_iterations / check_every
+
+    @classmethod
+    def reference(cls, **overrides) -> "OTConfig":
+        """The reference implementation's solver budget: a fixed 100 iterations, no threshold."""
+        return cls(**{"threshold": None, "max_iterations": 100, **overrides})
+
+    def solver(self) -> Sinkhorn:
+        return Sinkhorn(threshold=self.threshold, max_iterations=self.max_iterations, check_every=self.check_every)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# ----------------------------------------------------------------------------- atoms
+
+
+def atoms(
+    observations: np.ndarray,
+    actions: np.ndarray | None = None,
+    next_observations: np.ndarray | None = None,
+    kind: str = "obs",
+) -> np.ndarray:
+    """The `(T, d)` float32 atoms of one or more episodes' transitions.
+
+    `obs` (the published choice) uses s_t; `obs+action` concatenates [s_t, a_t];
+    `obs+next_obs` concatenates [s_t, s_{t+1}].
+    """
+    if kind not in ATOM_KINDS:
+        raise ValueError(f"unknown atom kind {kind!r}; expected one of {ATOM_KINDS}")
+    obs = np.asarray(observations, np.float32)
+    if obs.ndim != 2:
+        raise ValueError(f"observations must be (T, obs_dim), got shape {obs.shape}")
+    if kind == "obs":
+        return obs
+    other_name, other = ("actions", actions) if kind == "obs+action" else ("next_observations", next_observations)
+    if other is None:
+        raise ValueError(f"atom kind {kind!r} needs {other_name}")
+    other = np.asarray(other, np.float32)
+    if other.ndim != 2 or len(other) != len(obs):
+        raise ValueError(f"{other_name} must be ({len(obs)}, dim), got shape {other.shape}")
+    return np.concatenate([obs, other], axis=1)
+
+
+# ------------------------------------------------------------------------- squashing
+
+
+def exp_squashing(step_cost: np.ndarray, *, length: int, dim: int, alpha: float, beta: float, divide_by_dim: bool = True):
+    """`alpha * exp(-beta * T * c_t / d)`: T * c_t is the expected cost of step t's matches."""
+    scale = length / dim if divide_by_dim else length
+    return alpha * np.exp(-beta * scale * step_cost)
+
+
+def linear_squashing(step_cost: np.ndarray, *, alpha: float, **_: Any):
+    """`alpha * (-c_t)` (published with alpha = 10).  c_t carries the step's mass 1/T."""
+    return alpha * -step_cost
+
+
+SQUASHINGS: dict[str, Callable[..., np.ndarray]] = {"exp": exp_squashing, "linear": linear_squashing}
+
+
+# --------------------------------------------------------------------------- results
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.asarray(array)
+    array.setflags(write=False)
+    return array
+
+
+@dataclasses.dataclass(frozen=True)
+class OTResult:
+    """Rewards of `ot_label` and how every (episode, expert) solve went.
+
+    rewards, step_costs: per episode, `(T_i,)` float32, for the chosen expert.
+    chosen_expert: `(n_episodes,)` index of the expert with the largest reward sum.
+    reward_sums: `(n_episodes, n_experts)` reward sum against every expert.
+    converged, iterations, marginal_error: `(n_episodes, n_experts)` solver reports.
+    """
+
+    rewards: tuple[np.ndarray, ...]
+    step_costs: tuple[np.ndarray, ...]
+    chosen_expert: np.ndarray
+    reward_sums: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    marginal_error: np.ndarray
+    config: OTConfig
+
+    @property
+    def all_converged(self) -> bool:
+        return bool(self.converged.all())
+
+    @property
+    def not_converged(self) -> np.ndarray:
+        """Indices of episodes with at least one non-converged expert solve."""
+        return np.flatnonzero(~self.converged.all(axis=1))
+
+    def flat_rewards(self) -> np.ndarray:
+        """All rewards concatenated in episode order (one per transition)."""
+        return np.concatenate(self.rewards) if self.rewards else np.zeros(0, np.float32)
+
+    def warn_if_not_converged(self, stacklevel: int = 2) -> None:
+        bad = self.not_converged
+        if len(bad) == 0:
+            return
+        shown = ", ".join(str(i) for i in bad[:20]) + (", ..." if len(bad) > 20 else "")
+        worst = float(np.nanmax(np.where(self.converged, -np.inf, self.marginal_error)))
+        threshold = self.config.threshold or DEFAULT_THRESHOLD
+        budget = "fixed" if self.config.threshold is None else "max_iterations"
+        warnings.warn(
+            f"OT plan did not converge for {len(bad)} of {len(self.rewards)} episodes "
+            f"(L1 marginal error above {threshold:g} after {budget} {self.config.max_iterations}; "
+            f"worst {worst:.3g}): episodes [{shown}]; "
+            "ot_label() reports converged / iterations / marginal_error per episode and expert",
+            OTConvergenceWarning,
+            stacklevel=stacklevel + 1,
+        )
+
+
+# --------------------------------------------------------------------------- solving
+
+
+def bucket_length(n: int, pad_multiple: int = 64) -> int:
+    """Padded length for n atoms: the next power of two up to `pad_multiple`, then its next multiple."""
+    if n <= pad_multiple:
+        return 1 << max(0, int(n - 1).bit_length())
+    return -(-n // pad_multiple) * pad_multiple
+
+
+def _pad(points: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-pad to `length` atoms; the weights are uniform on the real atoms, 0 on the padding."""
+    n, d = points.shape
+    padded = np.zeros((length, d), np.float32)
+    padded[:n] = points
+    weights = np.zeros(length, np.float32)
+    weights[:n] = 1.0 / n
+    return padded, weights
+
+
+@functools.partial(jax.jit, static_argnames=("cost_fn", "solver"))
+def _solve_batch(x, a, y, b, epsilon, *, cost_fn: CostFn, solver):
+    """Per-step costs of a batch of padded episodes `x (B, n, d)` against one expert `y (m, d)`."""
+
+    def one(x, a):
+        cost = cost_fn(x, y)
+        out: SinkhornOutput = solver(cost, a, b, epsilon)
+        step_cost = jnp.sum(jnp.exp(out.log_plan(cost, epsilon)) * cost, axis=1)
+        return step_cost, out.iterations, out.marginal_error, out.converged
+
+    return jax.vmap(one)(x, a)
+
+
+def _as_clouds(name: str, clouds: Sequence[np.ndarray]) -> list[np.ndarray]:
+    if isinstance(clouds, np.ndarray) and clouds.ndim == 2:
+        raise TypeError(f"{name} must be a sequence of (T, d) arrays, got a single array; wrap it in a list")
+    out = [np.asarray(c, np.float32) for c in clouds]
+    if not out:
+        raise ValueError(f"{name} is empty")
+    for i, c in enumerate(out):
+        if c.ndim != 2 or c.shape[0] == 0:
+            raise ValueError(f"{name}[{i}] must be a non-empty (T, d) array, got shape {c.shape}")
+        if not np.isfinite(c).all():
+            raise ValueError(f"{name}[{i}] has NaN or inf")
+    return out
+
+
+def _solve_against(
+    expert: np.ndarray,
+    buckets: dict[int, list[int]],
+    padded: dict[int, tuple[np.ndarray, np.ndarray]],
+    config: OTConfig,
+    cost_fn: CostFn,
+    solver: Callable[..., SinkhornOutput],
+):
+    """Yield `(episode index, step costs (padded), iterations, error, converged)` against one expert."""
+    y, b = _pad(expert, bucket_length(len(expert), config.pad_multiple))
+    batch_size = config.batch_size or (1 if jax.default_backend() == "cpu" else 16)
+    for n, members in sorted(buckets.items()):
+        xs, ws = padded[n]
+        batch = min(batch_size, max(1, MAX_BATCH_ELEMENTS // (n * len(y))), 1 << (len(members) - 1).bit_length())
+        for lo in range(0, len(members), batch):
+            chunk = np.arange(lo, min(lo + batch, len(members)))
+            # A short last chunk is filled with copies so that the batch shape stays fixed.
+            rows = np.concatenate([chunk, np.full(batch - len(chunk), lo)])
+            outs = jax.device_get(_solve_batch(xs[rows], ws[rows], y, b, config.epsilon, cost_fn=cost_fn, solver=solver))
+            for row, k in enumerate(chunk):
+                yield (members[k], *(out[row] for out in outs))
+
+
+def _label(
+    episodes: Sequence[np.ndarray],
+    experts: Sequence[np.ndarray],
+    config: OTConfig,
+    solver: Callable[..., SinkhornOutput] | None,
+) -> OTResult:
+    episodes = _as_clouds("episodes", episodes)
+    experts = _as_clouds("experts", experts)
+    dims = {c.shape[1] for c in episodes + experts}
+    if len(dims) != 1:
+        raise ValueError(f"episodes and experts must share one atom dimension, got {sorted(dims)}")
+    (dim,) = dims
+    solver = config.solver() if solver is None else solver
+    cost_fn = get_cost(config.cost)
+    squash = functools.partial(
+        SQUASHINGS[config.squashing], dim=dim, alpha=config.alpha, beta=config.beta, divide_by_dim=config.divide_by_dim
+    )
+
+    buckets: dict[int, list[int]] = {}
+    for i, ep in enumerate(episodes):
+        buckets.setdefault(bucket_length(len(ep), config.pad_multiple), []).append(i)
+    padded = {}
+    for n, members in buckets.items():
+        pairs = [_pad(episodes[i], n) for i in members]
+        padded[n] = (np.stack([p for p, _ in pairs]), np.stack([w for _, w in pairs]))
+
+    shape = (len(episodes), len(experts))
+    converged, iterations = np.zeros(shape, bool), np.zeros(shape, np.int64)
+    marginal_error, reward_sums = np.zeros(shape, np.float64), np.full(shape, -np.inf)
+    rewards: list[np.ndarray | None] = [None] * len(episodes)
+    step_costs: list[np.ndarray | None] = [None] * len(episodes)
+    chosen = np.zeros(len(episodes), np.int64)
+    for e, expert in enumerate(experts):
+        for i, step_cost, its, err, conv in _solve_against(expert, buckets, padded, config, cost_fn, solver):
+            length = len(episodes[i])
+            cost_i = np.asarray(step_cost[:length], np.float32)
+            reward_i = np.asarray(squash(cost_i.astype(np.float64), length=length), np.float32)
+            converged[i, e], iterations[i, e], marginal_error[i, e] = conv, its, err
+            reward_sums[i, e] = np.sum(reward_i, dtype=np.float64)
+            # Only a strictly larger sum replaces: ties keep the first expert, as argmax does.
+            if rewards[i] is None or reward_sums[i, e] > reward_sums[i, chosen[i]]:
+                rewards[i], step_costs[i], chosen[i] = reward_i, cost_i, e
+
+    return OTResult(
+        rewards=tuple(_frozen(r) for r in rewards),
+        step_costs=tuple(_frozen(c) for c in step_costs),
+        chosen_expert=_frozen(chosen),
+        reward_sums=_frozen(reward_sums),
+        converged=_frozen(converged),
+        iterations=_frozen(iterations),
+        marginal_error=_frozen(marginal_error),
+        config=config,
+    )
+
+
+def ot_label(
+    episodes: Sequence[np.ndarray],
+    experts: Sequence[np.ndarray],
+    *,
+    epsilon: float = OTConfig.epsilon,
+    alpha: float = OTConfig.alpha,
+    beta: float = OTConfig.beta,
+    cost: str | CostFn = OTConfig.cost,
+    squashing: str = OTConfig.squashing,
+    divide_by_dim: bool = OTConfig.divide_by_dim,
+    threshold: float | None = OTConfig.threshold,
+    max_iterations: int = OTConfig.max_iterations,
+    check_every: int = OTConfig.check_every,
+    pad_multiple: int = OTConfig.pad_multiple,
+    batch_size: int | None = OTConfig.batch_size,
+    solver: Callable[..., SinkhornOutput] | None = None,
+) -> OTResult:
+    """OT rewards of `episodes` (each a `(T_i, d)` array of atoms) against `experts`.
+
+    Returns an `OTResult`: one `(T_i,)` float32 reward array per episode plus, per
+    episode and expert, `converged`, `iterations` and `marginal_error`, and the
+    `chosen_expert` (largest reward sum).  Never warns; inspect `converged`.
+
+    `cost` is a name in `costs.COSTS` or a JAX function `(x, y) -> (n, m)`; `solver`
+    replaces the default `Sinkhorn(threshold, max_iterations, check_every)` with any
+    pure-JAX callable `(cost_matrix, a, b, epsilon) -> SinkhornOutput`.  Both are
+    static jit arguments: pass the same (hashable) object each time, not a fresh
+    lambda, or every call compiles again.
+    """
+    config = OTConfig(
+        epsilon=epsilon,
+        alpha=alpha,
+        beta=beta,
+        cost=cost,
+        squashing=squashing,
+        divide_by_dim=divide_by_dim,
+        threshold=threshold,
+        max_iterations=max_iterations,
+        check_every=check_every,
+        pad_multiple=pad_multiple,
+        batch_size=batch_size,
+    )
+    return _label(episodes, experts, config, solver)
+
+
+def ot_rewards(
+    episodes: Sequence[np.ndarray],
+    experts: Sequence[np.ndarray],
+    *,
+    epsilon: float = OTConfig.epsilon,
+    alpha: float = OTConfig.alpha,
+    beta: float = OTConfig.beta,
+    cost: str | CostFn = OTConfig.cost,
+    squashing: str = OTConfig.squashing,
+    divide_by_dim: bool = OTConfig.divide_by_dim,
+    threshold: float | None = OTConfig.threshold,
+    max_iterations: int = OTConfig.max_iterations,
+    check_every: int = OTConfig.check_every,
+    pad_multiple: int = OTConfig.pad_multiple,
+    batch_size: int | None = OTConfig.batch_size,
+    solver: Callable[..., SinkhornOutput] | None = None,
+) -> list[np.ndarray]:
+    """OT rewards, one `(T_i,)` float32 array per episode (options as in `ot_label`).
+
+    Warns with `OTConvergenceWarning`, naming the episodes, when any plan did not
+    converge; `ot_label` has the per-episode reports.
+    """
+    result = ot_label(
+        episodes,
+        experts,
+        epsilon=epsilon,
+        alpha=alpha,
+        beta=beta,
+        cost=cost,
+        squashing=squashing,
+        divide_by_dim=divide_by_dim,
+        threshold=threshold,
+        max_iterations=max_iterations,
+        check_every=check_every,
+        pad_multiple=pad_multiple,
+        batch_size=batch_size,
+        solver=solver,
+    )
+    result.warn_if_not_converged()
+    return list(result.rewards)
+
+
+# ---------------------------------------------------------------------------- datasets
+
+
+def _dataset_atoms(source: Dataset | pa.Table, kind: str) -> list[np.ndarray]:
+    """Per-episode atoms of a `Dataset` or a contract table, split at `episode_id` changes."""
+    table = source.table if isinstance(source, Dataset) else source
+    column = lambda name: vectors_to_numpy(table.column(name))  # noqa: E731
+    everything = atoms(
+        column("observation"),
+        column("action") if kind == "obs+action" else None,
+        column("next_observation") if kind == "obs+next_obs" else None,
+        kind=kind,
+    )
+    if "episode_id" not in table.column_names:
+        return [everything]
+    ids = table.column("episode_id").to_numpy()
+    starts = np.flatnonzero(np.concatenate([[True], ids[1:] != ids[:-1]]))
+    return np.split(everything, starts[1:])
+
+
+def _expert_atoms(experts, kind: str) -> list[np.ndarray]:
+    """Experts given as a Dataset/table (each episode is one expert), arrays of atoms, or a list of those."""
+    if isinstance(experts, np.ndarray) and experts.ndim == 2:
+        return [np.asarray(experts, np.float32)]
+    if isinstance(experts, (Dataset, pa.Table)):
+        return _dataset_atoms(experts, kind)
+    out: list[np.ndarray] = []
+    for item in experts:
+        out.extend(_dataset_atoms(item, kind) if isinstance(item, (Dataset, pa.Table)) else [np.asarray(item, np.float32)])
+    return out
+
+
+def ot_label_dataset(dataset: Dataset, experts, config: OTConfig | None = None, *, solver=None) -> OTResult:
+    """`ot_label` over every episode of `dataset` (in table order) against `experts`.
+
+    `experts` is a `Dataset` or contract table (every episode in it is one expert), a
+    `(T_e, d)` array of ready-made atoms, or a list mixing those.
+    """
+    config = config or OTConfig()
+    episodes = _dataset_atoms(dataset, config.atoms)
+    return _label(episodes, _expert_atoms(experts, config.atoms), config, solver)
+
+
+def label_dataset_ot(dataset: Dataset, experts, config: OTConfig | None = None, *, solver=None) -> np.ndarray:
+    """Per-row float32 OT rewards for `dataset`, in table order; warns on non-convergence."""
+    result = ot_label_dataset(dataset, experts, config, solver=solver)
+    result.warn_if_not_converged()
+    return result.flat_rewards()

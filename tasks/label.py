@@ -1,0 +1,77 @@
+"""Labelling steps: one task per episode shard, then a merge into a labelled dataset."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from prefect import task
+
+from otpipe.data.schema import read_dataset, read_shard
+from otpipe.io import atomic_path
+from otpipe.labelling.label import write_labelled
+from otpipe.labelling.registry import get_labeller
+from tasks.caching import artifact_dir, content_cache_key
+
+CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serializer="json")
+
+
+@task(name="label-shard", **CACHED)
+def label_shard(dataset: Path, shard: Path, experts: Path, method: str, params: dict) -> str:
+    """Rewards for one shard's rows, as a Parquet file of (episode_id, step, reward)."""
+    out = artifact_dir(label_shard, dict(dataset=dataset, shard=shard, experts=experts, method=method, params=params))
+    if not (out / "labels.parquet").exists():
+        part = read_shard(dataset, shard)
+        labels = get_labeller(method)(part, read_dataset(experts), params)
+        table = pa.table({
+            "episode_id": part.table.column("episode_id"),
+            "step": part.table.column("step"),
+            "reward": pa.array(np.asarray(labels.rewards, np.float32)),
+        })
+        # The labeller's report rides along in the Parquet metadata, so the shard's
+        # one file is complete or absent.
+        table = table.replace_schema_metadata({"otpipe.labels.info": json.dumps(labels.info)})
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out / "labels.parquet") as tmp:
+            pq.write_table(table, tmp)
+    return str(out / "labels.parquet")
+
+
+def merge_reports(reports: list[dict]) -> dict:
+    """Shard reports combined: counts add up, lists concatenate, maxima take the max."""
+    merged: dict = {}
+    for report in reports:
+        for key, value in report.items():
+            if key not in merged:
+                merged[key] = value
+            elif key.startswith("max_"):
+                merged[key] = max(merged[key], value)
+            elif isinstance(value, list) and key.endswith("_counts"):
+                longest = max(len(merged[key]), len(value))
+                merged[key] = [sum(v[i] if i < len(v) else 0 for v in (merged[key], value)) for i in range(longest)]
+            elif isinstance(value, list):
+                merged[key] = merged[key] + value
+            elif isinstance(value, (int, float)):
+                merged[key] = merged[key] + value
+    return merged
+
+
+@task(name="merge-labels", **CACHED)
+def merge_labels(dataset: Path, labels: list[Path], experts: Path, method: str, params: dict) -> str:
+    """The labelled dataset: the source's rows with `reward` = labels (+ `true_reward`)."""
+    out = artifact_dir(merge_labels, dict(dataset=dataset, labels=labels, experts=experts, method=method, params=params))
+    if out.exists():
+        return str(out)
+    source = read_dataset(dataset)
+    tables = [pq.read_table(p) for p in labels]
+    parts = pa.concat_tables([t.replace_schema_metadata(None) for t in tables])
+    reports = [json.loads((t.schema.metadata or {}).get(b"otpipe.labels.info", b"{}")) for t in tables]
+    for key in ("episode_id", "step"):
+        if not np.array_equal(parts.column(key).to_numpy(), source.table.column(key).to_numpy()):
+            raise ValueError(f"{dataset}: label shards do not line up with the dataset's rows ({key})")
+    info = {"method": method, "params": params, "experts": str(experts), "source_dataset": str(dataset), "report": merge_reports(reports)}
+    write_labelled(source, parts.column("reward").to_numpy(), out, info)
+    return str(out)

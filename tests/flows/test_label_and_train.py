@@ -1,0 +1,63 @@
+"""The flow end to end on tiny data, with Prefect's test server and a real MLflow store."""
+
+import json
+from pathlib import Path
+
+from otpipe.data.schema import read_dataset
+from otpipe.tracking import Tracker
+
+
+def artifact_mtimes(home: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in (home / "artifacts").rglob("*") if p.is_file()}
+
+
+def test_flow_labels_trains_evaluates_records_and_caches(prefect_harness, tiny_config, isolated_home):
+    from flows.label_and_train import label_and_train
+
+    config = str(tiny_config())
+    out = label_and_train(config)
+    results = {r["method"]: r for r in out["results"]}
+    assert set(results) == {"iql+ot", "iql+true"}
+    for r in results.values():
+        assert len(r["scores"]) == 1
+    assert results["iql+true"]["label_quality"]["step_correlation"] > 0.999
+    ot_labelled = read_dataset(results["iql+ot"]["labelled_dataset"])
+    assert ot_labelled.meta.labeller["method"] == "ot"
+    assert "true_reward" in ot_labelled.table.column_names
+    assert 0 < ot_labelled.column("reward").max() <= 5.0
+
+    # MLflow: a parent run with the config, nested runs per method and per seed.
+    runs = Tracker().find_runs("otpipe/tiny")
+    by_name = {r.info.run_name: r for r in runs}
+    parent = by_name[next(n for n in by_name if n.startswith("label-and-train"))]
+    assert parent.data.params["steps"] == "30"
+    assert by_name["iql+ot"].data.tags["mlflow.parentRunId"] == parent.info.run_id
+    assert "label_step_correlation" in by_name["iql+ot"].data.metrics
+    seed_run = by_name["iql+ot/seed0"]
+    assert "normalized_score" in seed_run.data.metrics
+    assert any(k.startswith("critic") or k.startswith("value") for k in seed_run.data.metrics)
+    artifacts = {a.path for a in Tracker().client.list_artifacts(by_name["iql+ot"].info.run_id)}
+    assert {"iql+ot-rewards.png", "iql+ot-curves.png"} <= artifacts
+
+    # A rerun with unchanged inputs redoes nothing: no artifact is rewritten.
+    before = artifact_mtimes(isolated_home)
+    again = label_and_train(config)
+    assert artifact_mtimes(isolated_home) == before
+    assert [r["scores"] for r in again["results"]] == [r["scores"] for r in out["results"]]
+
+    # A change to the learner's config alone reuses the labels and retrains.
+    label_dirs = set((isolated_home / "artifacts" / "merge_labels").iterdir())
+    train_dirs = set((isolated_home / "artifacts" / "train_policy").iterdir())
+    label_and_train(config, {"learners.iql.expectile": 0.8})
+    assert set((isolated_home / "artifacts" / "merge_labels").iterdir()) == label_dirs
+    assert len(set((isolated_home / "artifacts" / "train_policy").iterdir()) - train_dirs) == 2
+
+    # A deleted artifact is rebuilt rather than trusted from the cache.
+    import shutil
+
+    evaluations = isolated_home / "artifacts" / "evaluate_policy"
+    shutil.rmtree(evaluations)
+    label_and_train(config)
+    assert len(list(evaluations.glob("*/evaluation.json"))) == 2
+    report = json.loads((isolated_home / "reports" / "tiny" / "results.json").read_text())
+    assert {r["method"] for r in report} == {"iql+ot", "iql+true"}
