@@ -306,6 +306,39 @@ def policy_evaluate(
         )
 
 
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: ratios measured in one run.")
+app.add_typer(bench_app, name="bench")
+
+
+def _print_iql_bench(result: dict) -> None:
+    table = Table(title=f"IQL update rate ({result['backend']}, {result['cores']} cores, batch {result['batch_size']})")
+    for col in ("loop", "updates/s", "fraction of matmul peak"):
+        table.add_column(col)
+    table.add_row(f"fused ({result['updates_per_call']} updates per jit call)", f"{result['fused_updates_per_s']:.0f}", f"{result['fused_fraction_of_matmul_peak']:.1%}")
+    table.add_row("one jit call per update", f"{result['per_update_updates_per_s']:.0f}", f"{result['per_update_fraction_of_matmul_peak']:.1%}")
+    Console().print(table)
+    Console().print(
+        f"fused / per-update = {result['fused_speedup']:.2f}x; one update = {result['flops_per_update'] / 1e9:.3f} GFLOP (XLA cost analysis); "
+        f"matmul peak {result['matmul_flop_rate'] / 1e9:.0f} GFLOP/s; the loop trains fused: {result['default_fused']}"
+    )
+
+
+@bench_app.command("iql")
+def bench_iql(updates: int = typer.Option(500), repeats: int = typer.Option(3)) -> None:
+    """IQL updates/s: fused loop vs one jit call per update, and vs the matmul FLOP rate."""
+    from otpipe.bench import iql_bench
+
+    result = iql_bench(updates, repeats)
+    _print_iql_bench(result)
+    sys.stdout.write(json.dumps(result) + "\n")
+
+
+@bench_app.command("all")
+def bench_all() -> None:
+    """Every benchmark, one after the other."""
+    bench_iql(updates=500, repeats=3)
+
+
 def main() -> None:  # pragma: no cover
     app()
 

@@ -161,15 +161,15 @@ def _chunk(carry, data: Batch, n: int, learner: Learner, fused: bool):
 
 
 def default_fused() -> bool:
-    """Fuse updates into one loop per call everywhere but on a multi-core CPU.
+    """Fuse updates into one loop per jit call unless `OTPIPE_FUSED=0`.
 
-    XLA:CPU runs the body of a while loop (`lax.scan`, `fori_loop`) on one thread,
-    while a plain jitted update spreads its matrix products over all cores: on the
-    2-core development machine, with its cores free, one call per update is up to
-    ~1.7x faster; on one core fusing is ~1.1x faster.  On a GPU fusing is the point.
+    On a GPU fusing is the point.  On this 2-core CPU it depends on the load: XLA:CPU
+    runs a loop body on one thread while a lone jitted update spreads its matmuls over
+    both cores, so with both cores idle one call per update was measured up to ~1.7x
+    faster, while with the other core busy (background jobs) fusing was 1.1x faster.
+    `make bench` measures both on the machine at hand.
     """
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return jax.default_backend() != "cpu" or cores == 1
+    return os.environ.get("OTPIPE_FUSED", "1") != "0"
 
 
 def _start(learner: Learner, data: Mapping[str, np.ndarray], seed: int):
