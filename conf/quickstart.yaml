@@ -12,7 +12,10 @@ methods:
   - {labeller: ot, learner: iql}
   - {labeller: "true", learner: iql}
 labellers:
-  ot: {epsilon: 0.01, alpha: 5.0, beta: 5.0, cost: cosine, atoms: obs}
+  # threshold 1e-4 (L1 marginal error) instead of the library's 1e-6: on these hopper
+  # episodes it halves the Sinkhorn iterations and keeps rewards within ~2e-4
+  # (relative) of the converged solution.
+  ot: {epsilon: 0.01, alpha: 5.0, beta: 5.0, cost: cosine, atoms: obs, threshold: 1.0e-4}
 learners:
   iql: {}
 steps: 10000

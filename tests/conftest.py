@@ -2,6 +2,20 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
+# Before anything imports `tasks` (which points Prefect's results at $OTPIPE_HOME):
+# the whole session writes under a temporary workspace, never the developer's.
+_SESSION_HOME = tempfile.mkdtemp(prefix="otpipe-tests-")
+os.environ["OTPIPE_HOME"] = _SESSION_HOME
+os.environ["PREFECT_HOME"] = os.path.join(_SESSION_HOME, "prefect")
+os.environ["PREFECT_LOCAL_STORAGE_PATH"] = os.path.join(_SESSION_HOME, "prefect", "results")
+os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
+os.environ.pop("MLFLOW_TRACKING_URI", None)
+os.makedirs(os.environ["PREFECT_HOME"], exist_ok=True)
+
 import numpy as np
 import pytest
 

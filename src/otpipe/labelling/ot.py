@@ -395,36 +395,15 @@ def ot_rewards(
     alpha: float = OTConfig.alpha,
     beta: float = OTConfig.beta,
     cost: str | CostFn = OTConfig.cost,
-    squashing: str = OTConfig.squashing,
-    divide_by_dim: bool = OTConfig.divide_by_dim,
-    threshold: float | None = OTConfig.threshold,
-    max_iterations: int = OTConfig.max_iterations,
-    check_every: int = OTConfig.check_every,
-    pad_multiple: int = OTConfig.pad_multiple,
-    batch_size: int | None = OTConfig.batch_size,
-    solver: Callable[..., SinkhornOutput] | None = None,
+    **options: Any,
 ) -> list[np.ndarray]:
-    """OT rewards, one `(T_i,)` float32 array per episode (options as in `ot_label`).
+    """OT rewards, one `(T_i,)` float32 array per episode.
 
-    Warns with `OTConvergenceWarning`, naming the episodes, when any plan did not
-    converge; `ot_label` has the per-episode reports.
+    `options` are the rest of `ot_label`'s keywords (squashing, threshold,
+    max_iterations, solver, ...).  Warns with `OTConvergenceWarning`, naming the
+    episodes, when any plan did not converge; `ot_label` has the per-episode reports.
     """
-    result = ot_label(
-        episodes,
-        experts,
-        epsilon=epsilon,
-        alpha=alpha,
-        beta=beta,
-        cost=cost,
-        squashing=squashing,
-        divide_by_dim=divide_by_dim,
-        threshold=threshold,
-        max_iterations=max_iterations,
-        check_every=check_every,
-        pad_multiple=pad_multiple,
-        batch_size=batch_size,
-        solver=solver,
-    )
+    result = ot_label(episodes, experts, epsilon=epsilon, alpha=alpha, beta=beta, cost=cost, **options)
     result.warn_if_not_converged()
     return list(result.rewards)
 
