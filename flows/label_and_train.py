@@ -12,6 +12,7 @@ import json
 import time
 from pathlib import Path
 
+import tasks  # noqa: F401  first: its Prefect defaults only count before Prefect reads its settings
 from prefect import flow
 
 from otpipe import workspace
@@ -26,6 +27,24 @@ from tasks.train import evaluate_policy, train_policy
 
 DEFAULT_CONFIG = "conf/quickstart.yaml"
 NO_LABELS = "none"  # learners such as BC and DemoDICE read the experts directly
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def resolve_config(config: str | Path) -> Path:
+    """`config` as given, or relative to the repo root when the working directory
+    (a served or worker-run flow's is not necessarily the checkout) does not have it."""
+    path = Path(config)
+    if path.is_absolute() or path.exists() or not (REPO_ROOT / path).exists():
+        return path
+    return REPO_ROOT / path
+
+
+def flow_run_tags() -> dict:
+    """Links from the MLflow parent run back to the Prefect flow run (and deployment)."""
+    from prefect.runtime import deployment, flow_run
+
+    tags = {"prefect.flow_run_id": flow_run.id, "prefect.flow_run_name": flow_run.name, "prefect.deployment": deployment.name}
+    return {k: v for k, v in tags.items() if v}
 
 
 def dataset_step(cfg: PipelineConfig) -> Path:
@@ -75,10 +94,11 @@ def record_method(tracker: Tracker, experiment: str, parent: str, method: Method
 @flow(name="label-and-train", log_prints=True)
 def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None) -> dict:
     """Run every (labeller, learner) pair of the pipeline config on one dataset and its experts."""
-    cfg = load_config(config, overrides)
+    config_file = resolve_config(config)
+    cfg = load_config(config_file, overrides)
     tracker = Tracker()
     experiment = f"otpipe/{cfg.name}"
-    parent = tracker.start_run(experiment, f"label-and-train {time.strftime('%Y-%m-%d %H:%M:%S')}", params=cfg.model_dump(), tags={"config_file": config})
+    parent = tracker.start_run(experiment, f"label-and-train {time.strftime('%Y-%m-%d %H:%M:%S')}", params=cfg.model_dump(), tags={"config_file": str(config_file), **flow_run_tags()})
     try:
         t0 = time.time()
         dataset = dataset_step(cfg)
@@ -99,7 +119,7 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
         (report_dir / "results.md").write_text(table)
         (report_dir / "results.json").write_text(json.dumps(results, indent=2))
         tracker.log_artifact(parent, report_dir / "results.md")
-        tracker.log_artifact(parent, Path(config))
+        tracker.log_artifact(parent, config_file)
         print(table)
         tracker.end_run(parent)
         return {"results": results, "mlflow_run_id": parent, "report": str(report_dir / "results.md")}
@@ -114,7 +134,25 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=JSON", help="override, e.g. --set steps=2000")
     args = parser.parse_args()
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
-    label_and_train(args.config, overrides)
+    start = time.time()
+    out = label_and_train(args.config, overrides)
+    print_results(out["results"], time.time() - start, out["report"])
+
+
+def print_results(results: list[dict], total_s: float, report: str) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from otpipe.report import COLUMNS, result_rows
+
+    table = Table(title=f"label-and-train ({total_s:.0f} s in all)")
+    for column in COLUMNS:
+        table.add_column(column, justify="left" if column == "method" else "right")
+    for row in result_rows(results):
+        table.add_row(*row)
+    console = Console()
+    console.print(table)
+    console.print(f"report: {report}; MLflow UI: make ui")
 
 
 if __name__ == "__main__":

@@ -40,13 +40,14 @@ def ensure_server(url: str, wait_s: float = 90.0) -> subprocess.Popen | None:
     parts = urllib.parse.urlsplit(url)
     log = workspace.subdir("logs") / "prefect-server.log"
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "PREFECT_API_URL": url}
-    process = subprocess.Popen(
-        [sys.executable, "-m", "prefect", "server", "start", "--host", parts.hostname or "127.0.0.1", "--port", str(parts.port or 4200)],
-        stdout=open(log, "ab"),
-        stderr=subprocess.STDOUT,
-        env=env,
-        start_new_session=True,  # outlives `make serve`, like a service
-    )
+    with open(log, "ab") as log_file:  # the child keeps its own descriptor
+        process = subprocess.Popen(
+            [sys.executable, "-m", "prefect", "server", "start", "--host", parts.hostname or "127.0.0.1", "--port", str(parts.port or 4200)],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,  # outlives `make serve`, like a service
+        )
     deadline = time.time() + wait_s
     while time.time() < deadline:
         if server_answers(url):

@@ -54,7 +54,7 @@ def merge_reports(reports: list[dict]) -> dict:
                 merged[key] = [sum(v[i] if i < len(v) else 0 for v in (merged[key], value)) for i in range(longest)]
             elif isinstance(value, list):
                 merged[key] = merged[key] + value
-            elif isinstance(value, (int, float)):
+            elif isinstance(value, (int, float)) and not isinstance(value, bool):
                 merged[key] = merged[key] + value
     return merged
 
