@@ -1,0 +1,47 @@
+"""`otpipe label`, `otpipe train`, `otpipe evaluate` on a tiny generated dataset."""
+
+import json
+
+from typer.testing import CliRunner
+
+from otpipe.cli import app
+from otpipe.data.schema import read_dataset
+
+runner = CliRunner()
+
+
+def test_label_train_evaluate(tmp_path):
+    data, labelled, run = tmp_path / "data", tmp_path / "labelled", tmp_path / "run"
+    assert runner.invoke(app, ["data", "make", "hopper-random", "--out", str(data), "--transitions", "400"]).exit_code == 0
+
+    result = runner.invoke(app, ["label", str(data), "--out", str(labelled), "--method", "ot", "--experts", "2", "--param", "max_iterations=2000"])
+    assert result.exit_code == 0, result.output
+    assert "correlation with the true rewards" in result.output
+    ds = read_dataset(labelled)
+    assert ds.meta.labeller["method"] == "ot" and ds.meta.labeller["experts"]["top_k"] == 2
+    assert "step_correlation" in ds.meta.extra["label_quality"]
+    assert (ds.column("reward") > 0).all() and (ds.column("reward") <= 5.0).all()
+
+    result = runner.invoke(app, ["train", str(labelled), "--out", str(run), "--steps", "20", "--log-every", "10", "--param", "hidden=[32, 32]", "--param", "batch_size=16"])
+    assert result.exit_code == 0, result.output
+    assert (run / "policy.safetensors").exists()
+
+    result = runner.invoke(app, ["evaluate", str(run), "--episodes", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["episodes"] == 2 and {"mean_return", "std_return", "normalized_score"} <= set(report)
+
+
+def test_label_errors(tmp_path):
+    assert runner.invoke(app, ["data", "make", "hopper-random", "--out", str(tmp_path / "d"), "--transitions", "100"]).exit_code == 0
+    unknown = runner.invoke(app, ["label", str(tmp_path / "d"), "--out", str(tmp_path / "x"), "--method", "magic"])
+    assert unknown.exit_code == 2 and "unknown labeller" in unknown.output
+    bad_param = runner.invoke(app, ["label", str(tmp_path / "d"), "--out", str(tmp_path / "y"), "--param", "epsilom=0.1"])
+    assert bad_param.exit_code == 2 and "epsilom" in bad_param.output
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_train_refuses_unlabelled_data(tmp_path, make_dataset):
+    path = make_dataset(rewards=False)
+    result = runner.invoke(app, ["train", str(path), "--out", str(tmp_path / "run"), "--steps", "5"])
+    assert result.exit_code == 2 and "unlabelled" in result.output
