@@ -16,17 +16,17 @@ import tasks  # noqa: F401  first: its Prefect defaults only count before Prefec
 from prefect import flow
 
 from otpipe import workspace
-from otpipe.config import MethodConfig, PipelineConfig, load_config
-from otpipe.data.schema import read_dataset, read_meta, shard_paths
-from otpipe.report import markdown_table, plot_learning_curves, plot_rewards_along_episode
+from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig, load_config
+from otpipe.data.schema import read_meta, shard_paths
+from otpipe.report import markdown_table
 from otpipe.tracking import Tracker
 from tasks.caching import run_cached, submit_cached
+from tasks.record import record_method
 from tasks.data import prepare_dataset, reshard_dataset, select_experts_task
 from tasks.label import label_shard, merge_labels
 from tasks.train import evaluate_policy, train_policy
 
 DEFAULT_CONFIG = "conf/quickstart.yaml"
-NO_LABELS = "none"  # learners such as BC and DemoDICE read the experts directly
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -58,37 +58,6 @@ def label_step(dataset: Path, experts: Path, method: MethodConfig, cfg: Pipeline
     futures = [submit_cached(label_shard, dataset=dataset, shard=shard, experts=experts, method=method.labeller, params=params) for shard in shard_paths(dataset)]
     labels = [Path(f.result()) for f in futures]
     return Path(run_cached(merge_labels, dataset=dataset, labels=labels, experts=experts, method=method.labeller, params=params))
-
-
-def record_method(tracker: Tracker, experiment: str, parent: str, method: MethodConfig, labelled: Path, runs: list[tuple[int, Path, Path]], cfg: PipelineConfig, wall_s: float, report_dir: Path) -> dict:
-    """One nested MLflow run per method (labels) and per seed (training + evaluation)."""
-    meta = read_meta(labelled)
-    quality = meta.extra.get("label_quality")
-    method_run = tracker.start_run(experiment, method.name, params={"labeller": method.labeller, "learner": method.learner, "labeller_params": cfg.labeller_params(method.labeller), "learner_params": cfg.learner_params(method.learner)}, parent_run_id=parent)
-    if quality:
-        tracker.log_metrics(method_run, {f"label_{k}": v for k, v in quality.items() if v is not None})
-    if method.labeller not in ("true", NO_LABELS) and "true_reward" in read_dataset(labelled, validate=False).table.column_names:
-        ds = read_dataset(labelled, validate=False)
-        ids, starts, lengths = ds.episode_bounds()
-        longest = int(lengths.argmax())
-        sl = slice(int(starts[longest]), int(starts[longest] + lengths[longest]))
-        plot = plot_rewards_along_episode(ds.column("reward")[sl], ds.column("true_reward")[sl], report_dir / f"{method.name}-rewards.png", f"{method.name}, episode {ids[longest]}")
-        tracker.log_artifact(method_run, plot)
-    scores, histories = [], {}
-    for seed, run_dir, eval_file in runs:
-        evaluation = json.loads(eval_file.read_text())
-        history = [json.loads(line) for line in (run_dir / "history.jsonl").read_text().splitlines()]
-        seed_run = tracker.start_run(experiment, f"{method.name}/seed{seed}", params={"seed": seed, "steps": cfg.steps, "run_dir": str(run_dir)}, parent_run_id=method_run)
-        tracker.log_history(seed_run, history)
-        tracker.log_metrics(seed_run, {k: evaluation[k] for k in ("mean_return", "std_return", "normalized_score")}, step=cfg.steps)
-        tracker.end_run(seed_run)
-        scores.append(evaluation["normalized_score"])
-        histories[f"seed{seed}"] = history
-    curves = plot_learning_curves(histories, [k for k in histories[next(iter(histories))][0] if k != "step"][:4], report_dir / f"{method.name}-curves.png")
-    tracker.log_artifact(method_run, curves)
-    tracker.log_metrics(method_run, {"normalized_score_mean": sum(scores) / len(scores), "wall_s": wall_s})
-    tracker.end_run(method_run)
-    return {"method": method.name, "scores": scores, "label_quality": quality, "wall_s": wall_s, "labelled_dataset": str(labelled)}
 
 
 @flow(name="label-and-train", log_prints=True)

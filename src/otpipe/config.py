@@ -46,6 +46,9 @@ class ExpertsConfig(Strict):
         return self.demo if self.demo else str(self.top_k)
 
 
+NO_LABELS = "none"  # the labeller of learners that read the experts directly (BC, DemoDICE)
+
+
 class MethodConfig(Strict):
     labeller: str  # ot | true | (baselines later); `none` for learners that need no labels
     learner: str = "iql"

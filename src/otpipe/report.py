@@ -75,6 +75,17 @@ def plot_rewards_along_episode(labels: np.ndarray, true: np.ndarray, path: str |
     return out
 
 
+def plot_longest_episode(dataset, path: str | Path, title: str) -> Path | None:
+    """Labels against true rewards along the dataset's longest episode (None without
+    true rewards to compare with)."""
+    if "true_reward" not in dataset.table.column_names:
+        return None
+    ids, starts, lengths = dataset.episode_bounds()
+    longest = int(lengths.argmax())
+    rows = slice(int(starts[longest]), int(starts[longest] + lengths[longest]))
+    return plot_rewards_along_episode(dataset.column("reward")[rows], dataset.column("true_reward")[rows], path, f"{title}, episode {ids[longest]}")
+
+
 def plot_learning_curves(histories: Mapping[str, Sequence[Mapping]], keys: Sequence[str], path: str | Path) -> Path:
     """One panel per metric key, one line per run."""
     plt = _figure()
