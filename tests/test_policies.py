@@ -46,3 +46,10 @@ def test_policy_evaluate_json(tmp_path):
 def test_unknown_policy_exits_2():
     result = CliRunner().invoke(app, ["policy", "evaluate", "hopper-legendary"])
     assert result.exit_code == 2 and "no behaviour policy" in result.output
+
+
+def test_policy_list_shows_every_shipped_policy():
+    result = CliRunner().invoke(app, ["policy", "list"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    for name in SHIPPED:
+        assert name in result.output

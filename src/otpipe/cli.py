@@ -281,6 +281,26 @@ def policy_ship(
     console.print(f"{record['name']}: step {record['snapshot_step']:,}, normalized score {ev['normalized_score']:.1f}")
 
 
+@policy_app.command("list")
+def policy_list() -> None:
+    """The shipped behaviour policies and their recorded 20-episode scores."""
+    from otpipe import policies
+
+    table = Table(title="shipped behaviour policies (deterministic, 20 episodes)")
+    for column in ("name", "env", "SAC steps", "mean return", "normalized score", "target"):
+        table.add_column(column)
+    for name in policies.available():
+        record = policies.training_record(name)
+        ev = record.get("evaluation", {})
+        target = record.get("target", {})
+        table.add_row(
+            name, record.get("env_id", "?"), f"{record.get('snapshot_step', 0):,}", f"{ev.get('mean_return', float('nan')):.1f}",
+            f"{ev.get('normalized_score', float('nan')):.1f} ± {ev.get('normalized_std', float('nan')):.1f}",
+            f"{target.get('min', '?')}..{target.get('max', '?')}",
+        )
+    Console().print(table)
+
+
 @policy_app.command("evaluate")
 def policy_evaluate(
     name: str = typer.Argument(..., help="a shipped policy such as hopper-expert, or a .safetensors path"),
