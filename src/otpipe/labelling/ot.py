@@ -2,7 +2,7 @@
 
 The pipeline, each stage replaceable on its own:
 
-    atoms (`atoms`)  ->  cost (`costs.py`)  ->  plan (`sinkhorn.py`)
+    atoms (`atoms`)  ->  cost (`costs.py`)  ->  plan (`fast_sinkhorn.py`, `sinkhorn.py`)
       ->  per-step cost  c_t = sum_j P_tj C_tj  ->  squashing  r_t = alpha exp(-beta T c_t / d)
 
 An episode of T atoms (weights 1/T) is matched against an expert trajectory of T_e
@@ -37,9 +37,11 @@ import pyarrow as pa
 
 from otpipe.data.schema import Dataset, vectors_to_numpy
 from otpipe.labelling.costs import CostFn, get_cost
+from otpipe.labelling.fast_sinkhorn import AndersonSinkhorn
 from otpipe.labelling.sinkhorn import DEFAULT_THRESHOLD, Sinkhorn, SinkhornOutput
 
 ATOM_KINDS = ("obs", "obs+action", "obs+next_obs")
+ALGORITHMS = ("auto", "anderson", "sinkhorn")
 MAX_BATCH_ELEMENTS = 1 << 26  # cost-matrix entries per vmapped call (256 MB of float32)
 
 
@@ -63,9 +65,19 @@ class OTConfig:
     squashing: a name in `SQUASHINGS` ("exp", "linear").
     divide_by_dim: divide the exponent by the atom dimension d (MuJoCo yes, AntMaze no).
     threshold: L1 marginal error at which the solver stops; `None` runs exactly
-      `max_iterations` (the reference's setting is `OTConfig.reference()`).
+      `max_iterations` (the reference's setting is `OTConfig.reference()`).  On
+      hopper episodes (the most sensitive MuJoCo case, T / d largest) the rewards'
+      max relative error was ~2-3x the threshold: 1e-4 keeps them within ~3e-4.
     max_iterations: safety cap on Sinkhorn iterations (the exact count without threshold).
-    check_every: iterations between two marginal-error evaluations.
+    check_every: iterations between two marginal-error evaluations.  The Anderson
+      solver gets its error free with every iteration, so there this only rounds a
+      converged count up to a multiple (1 is a little faster).
+    algorithm: how the plan is solved.  "anderson" (`fast_sinkhorn.AndersonSinkhorn`,
+      kernel-domain, Anderson-accelerated: ~50-250 instead of 1000-6500 iterations
+      on hopper episodes, each ~7x cheaper), "sinkhorn" (`sinkhorn.Sinkhorn`, plain
+      log-domain, ott-jax's trajectory), or "auto": "anderson" when there is a
+      threshold, "sinkhorn" for a fixed budget (`threshold=None`), whose point is to
+      reproduce the reference's 100 plain iterations.
     pad_multiple: bucket granularity for padding (see `bucket_length`).
     batch_size: most episodes of one bucket solved together in one vmapped call;
       `None` picks 1 on CPU (XLA already spreads one problem over the cores, and a
@@ -84,6 +96,7 @@ class OTConfig:
     threshold: float | None = 1e-6
     max_iterations: int = 10_000
     check_every: int = 10
+    algorithm: str = "auto"
     pad_multiple: int = 64
     batch_size: int | None = None
 
@@ -95,6 +108,8 @@ class OTConfig:
         if self.squashing not in SQUASHINGS:
             raise ValueError(f"unknown squashing {self.squashing!r}; expected one of {sorted(SQUASHINGS)}")
         get_cost(self.cost)
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {self.algorithm!r}; expected one of {ALGORITHMS}")
         if self.pad_multiple < 1 or (self.batch_size is not None and self.batch_size < 1):
             raise ValueError("pad_multiple and batch_size must be >= 1")
         self.solver()  # validates threshold / max_iterations / check_every
@@ -104,8 +119,12 @@ class OTConfig:
         """The reference implementation's solver budget: a fixed 100 iterations, no threshold."""
         return cls(**{"threshold": None, "max_iterations": 100, **overrides})
 
-    def solver(self) -> Sinkhorn:
-        return Sinkhorn(threshold=self.threshold, max_iterations=self.max_iterations, check_every=self.check_every)
+    def solver(self) -> Sinkhorn | AndersonSinkhorn:
+        algorithm = self.algorithm
+        if algorithm == "auto":
+            algorithm = "sinkhorn" if self.threshold is None else "anderson"
+        kind = AndersonSinkhorn if algorithm == "anderson" else Sinkhorn
+        return kind(threshold=self.threshold, max_iterations=self.max_iterations, check_every=self.check_every)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -247,6 +266,11 @@ def _solve_batch(x, a, y, b, epsilon, *, cost_fn: CostFn, solver):
         step_cost = jnp.sum(jnp.exp(out.log_plan(cost, epsilon)) * cost, axis=1)
         return step_cost, out.iterations, out.marginal_error, out.converged
 
+    if x.shape[0] == 1:
+        # A batch of one (the CPU default) without vmap: a vmapped while loop selects its
+        # whole state every iteration and batches its matrix-vector products, which made
+        # the Anderson solver ~30% slower per episode.
+        return jax.tree.map(lambda out: out[None], one(x[0], a[0]))
     return jax.vmap(one)(x, a)
 
 
@@ -355,6 +379,7 @@ def ot_label(
     threshold: float | None = OTConfig.threshold,
     max_iterations: int = OTConfig.max_iterations,
     check_every: int = OTConfig.check_every,
+    algorithm: str = OTConfig.algorithm,
     pad_multiple: int = OTConfig.pad_multiple,
     batch_size: int | None = OTConfig.batch_size,
     solver: Callable[..., SinkhornOutput] | None = None,
@@ -366,8 +391,8 @@ def ot_label(
     `chosen_expert` (largest reward sum).  Never warns; inspect `converged`.
 
     `cost` is a name in `costs.COSTS` or a JAX function `(x, y) -> (n, m)`; `solver`
-    replaces the default `Sinkhorn(threshold, max_iterations, check_every)` with any
-    pure-JAX callable `(cost_matrix, a, b, epsilon) -> SinkhornOutput`.  Both are
+    replaces the one `algorithm` picks (see `OTConfig`) with any pure-JAX callable
+    `(cost_matrix, a, b, epsilon) -> SinkhornOutput`.  Both are
     static jit arguments: pass the same (hashable) object each time, not a fresh
     lambda, or every call compiles again.
     """
@@ -381,6 +406,7 @@ def ot_label(
         threshold=threshold,
         max_iterations=max_iterations,
         check_every=check_every,
+        algorithm=algorithm,
         pad_multiple=pad_multiple,
         batch_size=batch_size,
     )
