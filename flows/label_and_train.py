@@ -16,12 +16,15 @@ import tasks  # noqa: F401  first: its Prefect defaults only count before Prefec
 from prefect import flow
 
 from otpipe import workspace
+from otpipe.agents.train import check_labeller, training_data
 from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig, load_config
 from otpipe.data.schema import read_meta, shard_paths
+from otpipe.labelling.registry import labels_per_shard
 from otpipe.report import markdown_table
 from otpipe.tracking import Tracker
 from tasks.caching import run_cached, submit_cached
 from tasks.record import record_method
+from tasks.runners import task_runner
 from tasks.data import prepare_dataset, reshard_dataset, select_experts_task
 from tasks.label import label_shard, merge_labels
 from tasks.train import evaluate_policy, train_policy
@@ -53,10 +56,20 @@ def dataset_step(cfg: PipelineConfig) -> Path:
     return Path(run_cached(reshard_dataset, dataset=Path(cfg.dataset.path), episodes_per_shard=cfg.episodes_per_shard))
 
 
+@flow(name="label-shards")
+def label_shards(dataset: Path, experts: Path, method: str, params: dict) -> list[str]:
+    """One cached `label-shard` task per episode shard (one for the whole dataset for a
+    labeller that fits to all of it), on the task runner it is given."""
+    shards = shard_paths(dataset) if labels_per_shard(method) else [None]
+    futures = [submit_cached(label_shard, dataset=dataset, shard=shard, experts=experts, method=method, params=params) for shard in shards]
+    return [f.result() for f in futures]
+
+
 def label_step(dataset: Path, experts: Path, method: MethodConfig, cfg: PipelineConfig) -> Path:
     params = cfg.labeller_params(method.labeller)
-    futures = [submit_cached(label_shard, dataset=dataset, shard=shard, experts=experts, method=method.labeller, params=params) for shard in shard_paths(dataset)]
-    labels = [Path(f.result()) for f in futures]
+    # A subflow, so that only the labelling goes to the configured runner (a Dask cluster).
+    shards = label_shards.with_options(task_runner=task_runner(cfg.runner))
+    labels = [Path(p) for p in shards(dataset, experts, method.labeller, params)]
     return Path(run_cached(merge_labels, dataset=dataset, labels=labels, experts=experts, method=method.labeller, params=params))
 
 
@@ -65,6 +78,8 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
     """Run every (labeller, learner) pair of the pipeline config on one dataset and its experts."""
     config_file = resolve_config(config)
     cfg = load_config(config_file, overrides)
+    for method in cfg.methods:  # before any work, not after the methods before it have trained
+        check_labeller(method.learner, labelled=method.labeller != NO_LABELS)
     tracker = Tracker()
     experiment = f"otpipe/{cfg.name}"
     parent = tracker.start_run(experiment, f"label-and-train {time.strftime('%Y-%m-%d %H:%M:%S')}", params=cfg.model_dump(), tags={"config_file": str(config_file), **flow_run_tags()})
@@ -78,9 +93,10 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
         for method in cfg.methods:
             start = time.time()
             labelled = label_step(dataset, experts, method, cfg) if method.labeller != NO_LABELS else dataset
+            train_on, reads_experts = training_data(method.learner, labelled, experts)
             runs = []
             for seed in cfg.seeds:
-                run_dir = Path(run_cached(train_policy, dataset=labelled, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
+                run_dir = Path(run_cached(train_policy, dataset=train_on, experts=reads_experts, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
                 eval_file = Path(run_cached(evaluate_policy, run=run_dir, episodes=cfg.evaluation.episodes, seed=cfg.evaluation.seed + seed))
                 runs.append((seed, run_dir, eval_file))
             results.append(record_method(tracker, experiment, parent, method, labelled, runs, cfg, time.time() - start, report_dir))

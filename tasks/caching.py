@@ -62,11 +62,19 @@ def _describe(value: Any) -> Any:
     return value
 
 
+def source_digest(fn: Callable) -> str:
+    """Digest of a function's source, remembered on the function: a task shipped to a Dask
+    worker arrives as code without a source file, and takes its digest along."""
+    if not hasattr(fn, "__otpipe_source_digest__"):
+        fn.__otpipe_source_digest__ = hashlib.sha256(inspect.getsource(fn).encode()).hexdigest()
+    return fn.__otpipe_source_digest__
+
+
 def input_digest(fn: Callable, parameters: dict[str, Any]) -> str:
     """Digest of a task's code and arguments; `Path` arguments count by their contents."""
     fn = getattr(fn, "fn", fn)  # a Prefect Task wraps the function
     payload = json.dumps(
-        {"task": fn.__qualname__, "source": inspect.getsource(fn), "args": _describe(parameters)},
+        {"task": fn.__qualname__, "source": source_digest(fn), "args": _describe(parameters)},
         sort_keys=True,
         default=str,
     )

@@ -12,7 +12,7 @@ from prefect import task
 
 from otpipe.data.schema import read_dataset, read_shard
 from otpipe.io import atomic_path
-from otpipe.labelling.label import write_labelled
+from otpipe.labelling.label import merge_reports, write_labelled
 from otpipe.labelling.registry import get_labeller
 from tasks.caching import artifact_dir, content_cache_key
 
@@ -20,11 +20,12 @@ CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serial
 
 
 @task(name="label-shard", **CACHED)
-def label_shard(dataset: Path, shard: Path, experts: Path, method: str, params: dict) -> str:
-    """Rewards for one shard's rows, as a Parquet file of (episode_id, step, reward)."""
+def label_shard(dataset: Path, shard: Path | None, experts: Path, method: str, params: dict) -> str:
+    """Rewards for one shard's rows (every row for `shard=None`), as a Parquet file of
+    (episode_id, step, reward)."""
     out = artifact_dir(label_shard, dict(dataset=dataset, shard=shard, experts=experts, method=method, params=params))
     if not (out / "labels.parquet").exists():
-        part = read_shard(dataset, shard)
+        part = read_dataset(dataset) if shard is None else read_shard(dataset, shard)
         labels = get_labeller(method)(part, read_dataset(experts), params)
         table = pa.table({
             "episode_id": part.table.column("episode_id"),
@@ -38,25 +39,6 @@ def label_shard(dataset: Path, shard: Path, experts: Path, method: str, params: 
         with atomic_path(out / "labels.parquet") as tmp:
             pq.write_table(table, tmp)
     return str(out / "labels.parquet")
-
-
-def merge_reports(reports: list[dict]) -> dict:
-    """Shard reports combined: counts add up, lists concatenate, maxima take the max."""
-    merged: dict = {}
-    for report in reports:
-        for key, value in report.items():
-            if key not in merged:
-                merged[key] = value
-            elif key.startswith("max_"):
-                merged[key] = max(merged[key], value)
-            elif isinstance(value, list) and key.endswith("_counts"):
-                longest = max(len(merged[key]), len(value))
-                merged[key] = [sum(v[i] if i < len(v) else 0 for v in (merged[key], value)) for i in range(longest)]
-            elif isinstance(value, list):
-                merged[key] = merged[key] + value
-            elif isinstance(value, (int, float)) and not isinstance(value, bool):
-                merged[key] = merged[key] + value
-    return merged
 
 
 @task(name="merge-labels", **CACHED)

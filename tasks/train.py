@@ -15,13 +15,14 @@ CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serial
 
 
 @task(name="train-policy", **CACHED)
-def train_policy(dataset: Path, algo: str, params: dict, steps: int, seed: int) -> str:
-    """Train `algo` on a labelled dataset; resumes from its checkpoints after a crash."""
-    out = artifact_dir(train_policy, dict(dataset=dataset, algo=algo, params=params, steps=steps, seed=seed))
+def train_policy(dataset: Path, algo: str, params: dict, steps: int, seed: int, experts: Path | None = None) -> str:
+    """Train `algo` on `dataset` (and `experts`, for learners that read them besides);
+    resumes from its checkpoints after a crash."""
+    out = artifact_dir(train_policy, dict(dataset=dataset, algo=algo, params=params, steps=steps, seed=seed, experts=experts))
     if not (out / "run.json").exists():
         # The folder exists while training (checkpoints); run.json marks it finished,
         # and an unfinished one resumes from its last checkpoint.
-        train(dataset, out, algo=algo, steps=steps, seed=seed, config=params)
+        train(dataset, out, algo=algo, steps=steps, seed=seed, config=params, experts_dir=experts)
     return str(out)
 
 

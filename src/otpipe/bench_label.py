@@ -185,11 +185,10 @@ def _run_group(episodes, experts, thresholds, repeats, exact_for, reference_iter
     """Alternate reference and labeller on every episode; score the first `exact_for` in float64."""
     import jax
 
-    from otpipe.labelling.ot import OTConfig, ot_label
+    from otpipe.labelling.ot import ot_label
 
     reference = reference_step_cost_fn(reference_iterations)
     ys = [jax.device_put(e) for e in experts]
-    check_every = OTConfig.check_every if check_every is None else check_every
 
     def run_reference(x):
         return [np.asarray(jax.block_until_ready(reference(x, y))) for y in ys]

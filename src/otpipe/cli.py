@@ -170,7 +170,7 @@ def export_minari_cmd(path: Path, dataset_id: str = typer.Option(..., "--id"), o
 def label_cmd(
     dataset: Path,
     out: Path = typer.Option(..., help="labelled dataset folder to create"),
-    method: str = typer.Option("ot", help="labeller: ot | true"),
+    method: str = typer.Option("ot", help="labeller: ot | true | uds | oril | pwil | seabo"),
     experts: str = typer.Option("1", help="K for the top-K episodes of DATASET, or a demo dataset folder"),
     param: list[str] = typer.Option([], "--param", help="labeller parameter KEY=JSON, e.g. --param epsilon=0.02"),
     overwrite: bool = typer.Option(False),
@@ -194,14 +194,17 @@ def label_cmd(
 def train_cmd(
     dataset: Path,
     out: Path = typer.Option(..., help="run folder (resumed if it holds checkpoints)"),
-    algo: str = typer.Option("iql"),
+    algo: str = typer.Option("iql", help="iql | td3bc | bc | bc10 | demodice"),
+    experts: Optional[Path] = typer.Option(None, help="expert demo dataset, for learners that read it besides DATASET (demodice)"),
     steps: int = typer.Option(100_000),
     seed: int = typer.Option(0),
     param: list[str] = typer.Option([], "--param", help="learner parameter KEY=JSON, e.g. --param expectile=0.9"),
     eval_every: Optional[int] = typer.Option(None, help="evaluate every N updates"),
     log_every: int = typer.Option(1000),
 ) -> None:
-    """Train an offline learner on a labelled dataset."""
+    """Train an offline learner: iql and td3bc on a labelled DATASET, bc on expert demos
+    as DATASET, bc10 on the best tenth of DATASET's episodes by true return, demodice on
+    an unlabeled DATASET with --experts."""
     from otpipe.agents.train import train
 
     with user_errors():
@@ -210,7 +213,7 @@ def train_cmd(
             task = progress.add_task(algo, total=steps)
             summary = train(
                 dataset, out, algo=algo, steps=steps, seed=seed, config=config, eval_every=eval_every, log_every=log_every,
-                on_log=lambda rec: progress.update(task, completed=rec["step"]),
+                experts_dir=experts, on_log=lambda rec: progress.update(task, completed=rec["step"]),
             )
     console.print(f"trained {algo} for {steps:,} updates ({summary.get('updates_per_s', 0):.0f}/s) into {out}")
 
@@ -234,6 +237,67 @@ def evaluate_cmd(
             f"{run_dir}: return {result.mean_return:.1f} ± {result.std_return:.1f} over {episodes} episodes, "
             f"normalized score {result.normalized_score:.1f} ± {result.normalized_std:.1f}"
         )
+
+
+# ---------------------------------------------------------------- logs (the relabel inbox)
+
+
+logs_app = typer.Typer(no_args_is_help=True, help="New logs: into a pipeline's inbox, for the relabel flow.")
+app.add_typer(logs_app, name="logs")
+CONFIG_HELP = "the pipeline config whose inbox takes the logs"
+
+
+@logs_app.command("push")
+def logs_push(
+    files: list[Path] = typer.Argument(..., help="Parquet log files in the data contract (rewards optional)"),
+    config: Path = typer.Option(Path("conf/quickstart.yaml"), help=CONFIG_HELP),
+    announce: bool = typer.Option(True, "--announce/--no-announce", help="emit otpipe.logs.arrived, which runs relabel/on-new-logs"),
+) -> None:
+    """Copy log files into a pipeline's inbox (each appears whole or not at all) and announce them."""
+    from otpipe.config import load_config
+    from otpipe.relabel import pipeline_inbox
+
+    with user_errors():
+        cfg = load_config(config)
+        inbox = pipeline_inbox(cfg)
+        landed = inbox.push(files)
+    console.print(f"pushed {len(landed)} files into {inbox.root}")
+    if announce:
+        from otpipe.events import emit_logs_arrived
+
+        console.print(emit_logs_arrived(cfg.name, str(config.resolve()), [p.name for p in landed]), highlight=False)
+
+
+@logs_app.command("watch")
+def logs_watch(
+    config: Path = typer.Option(Path("conf/quickstart.yaml"), help=CONFIG_HELP),
+    interval: float = typer.Option(5.0, help="seconds between looks at the inbox"),
+    once: bool = typer.Option(False, help="look twice, announce what settled, exit (for cron)"),
+) -> None:
+    """Announce files that other tools drop into a pipeline's inbox, once each has stopped changing."""
+    import time
+
+    from otpipe.config import load_config
+    from otpipe.data.inbox import InboxWatcher
+    from otpipe.events import emit_logs_arrived
+    from otpipe.relabel import pipeline_inbox
+
+    with user_errors():
+        cfg = load_config(config)
+    watcher = InboxWatcher(pipeline_inbox(cfg))
+    console.print(f"watching {watcher.inbox.root} every {interval:g}s" + ("" if once else " (Ctrl-C to stop)"))
+    watcher.poll()
+    try:
+        while True:
+            time.sleep(interval)
+            settled = watcher.poll()
+            if settled:
+                message = emit_logs_arrived(cfg.name, str(config.resolve()), [p.name for p in settled])
+                console.print(f"{len(settled)} new: {', '.join(p.name for p in settled)}; {message}", highlight=False)
+            if once:
+                break
+    except KeyboardInterrupt:
+        pass
 
 
 # ---------------------------------------------------------------- policies
@@ -353,10 +417,27 @@ def bench_iql(updates: int = typer.Option(500), repeats: int = typer.Option(3)) 
     sys.stdout.write(json.dumps(result) + "\n")
 
 
+@bench_app.command("label")
+def bench_label(
+    thresholds: str = typer.Option("1e-4,1e-5", help="comma-separated marginal-error thresholds of otpipe's solver"),
+    repeats: int = typer.Option(3, help="timed calls per episode (median)"),
+    long_episodes: int = typer.Option(3, help="1000-step episodes per group"),
+    workdir: Optional[Path] = typer.Option(None, help="keep the generated datasets here (reused by a later run)"),
+) -> None:
+    """OT labelling: the reference formulation (ott-jax, 100 iterations) vs otpipe, time and
+    accuracy against the converged float64 solution, on generated hopper and halfcheetah episodes."""
+    from otpipe.bench_label import format_label_bench, label_bench
+
+    result = label_bench(workdir, thresholds=[float(t) for t in thresholds.split(",")], repeats=repeats, long_episodes=long_episodes)
+    Console().print(format_label_bench(result))
+    sys.stdout.write(json.dumps(result) + "\n")
+
+
 @bench_app.command("all")
 def bench_all() -> None:
     """Every benchmark, one after the other."""
     bench_iql(updates=500, repeats=3)
+    bench_label(thresholds="1e-4,1e-5", repeats=3, long_episodes=3, workdir=None)
 
 
 def main() -> None:  # pragma: no cover

@@ -50,7 +50,7 @@ NO_LABELS = "none"  # the labeller of learners that read the experts directly (B
 
 
 class MethodConfig(Strict):
-    labeller: str  # ot | true | (baselines later); `none` for learners that need no labels
+    labeller: str  # a name in `labelling.registry.LABELLERS`; `none` for learners that need no labels
     learner: str = "iql"
 
     @property
@@ -61,6 +61,32 @@ class MethodConfig(Strict):
 class EvaluationConfig(Strict):
     episodes: int = 10
     seed: int = 0
+
+
+class RelabelConfig(Strict):
+    """New logs for this pipeline: where they land and how the `relabel` flow takes them.
+
+    `inbox` defaults to `$OTPIPE_HOME/inbox/<name>`, `store` (the versioned labelled
+    dataset) to `$OTPIPE_HOME/labelled/<name>/<labeller>`; `method` picks the
+    (labeller, learner) pair by name (`iql+ot`), default the first that labels.
+    An unreadable file younger than `settle_s` may still be being written: it waits.
+    """
+
+    inbox: str | None = None
+    store: str | None = None
+    method: str | None = None
+    retrain: bool = False
+    settle_s: float = 30.0
+
+
+class RunnerConfig(Strict):
+    """Where the label shards run (`tasks/runners.py`): `local` threads, or `dask`: the
+    cluster at `address` (`tcp://host:8786`), or without one a LocalCluster of
+    `workers` processes (default 2) on this machine."""
+
+    kind: Literal["local", "dask"] = "local"
+    address: str | None = None
+    workers: int | None = Field(default=None, ge=1)
 
 
 class PipelineConfig(Strict):
@@ -74,6 +100,15 @@ class PipelineConfig(Strict):
     seeds: list[int] = Field(default_factory=lambda: [0])
     episodes_per_shard: int = 50
     evaluation: EvaluationConfig = EvaluationConfig()
+    relabel: RelabelConfig = RelabelConfig()
+    runner: RunnerConfig = RunnerConfig()
+
+    def relabel_method(self) -> MethodConfig:
+        wanted = self.relabel.method
+        for method in self.methods:
+            if (method.name == wanted) if wanted else method.labeller != NO_LABELS:
+                return method
+        raise ValueError(f"relabel.method: no method {wanted!r} in {[m.name for m in self.methods]}" if wanted else "relabel: no method with a labeller")
 
     def labeller_params(self, method: str) -> dict[str, Any]:
         return dict(self.labellers.get(method, {}))

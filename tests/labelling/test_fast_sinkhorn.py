@@ -200,7 +200,10 @@ def test_the_labeller_picks_the_solver():
     assert isinstance(OTConfig.reference().solver(), Sinkhorn)  # a fixed budget reproduces ott-jax
     assert isinstance(OTConfig(algorithm="sinkhorn").solver(), Sinkhorn)
     assert isinstance(OTConfig(threshold=None, algorithm="anderson").solver(), AndersonSinkhorn)
-    assert OTConfig(threshold=1e-4).solver() == AndersonSinkhorn(threshold=1e-4, max_iterations=10_000, check_every=10)
+    # Each solver's own check_every unless the config names one: Anderson's error comes free.
+    assert OTConfig(threshold=1e-4).solver() == AndersonSinkhorn(threshold=1e-4, max_iterations=10_000, check_every=1)
+    assert OTConfig(algorithm="sinkhorn").solver().check_every == 10
+    assert OTConfig(threshold=1e-4, check_every=5).solver().check_every == 5
     with pytest.raises(ValueError, match="algorithm"):
         OTConfig(algorithm="newton")
 

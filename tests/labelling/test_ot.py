@@ -184,7 +184,7 @@ def test_non_convergence_is_reported_per_episode_and_warned():
     experts = [gaussian(60, seed=4)]
     result = quiet_label(episodes, experts, max_iterations=5)
     assert result.converged[:, 0].tolist() == [True, False, False]  # a single atom is exact at once
-    assert result.iterations[:, 0].tolist() == [5, 5, 5]
+    assert result.iterations[:, 0].tolist() == [1, 5, 5]  # converged at the first test, or the cap
     assert (result.marginal_error[1:] > 1e-6).all()
     assert result.not_converged.tolist() == [1, 2] and not result.all_converged
     with pytest.warns(OTConvergenceWarning, match=r"2 of 3 episodes .*episodes \[1, 2\]"):

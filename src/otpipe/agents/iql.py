@@ -206,7 +206,7 @@ class IQL(Learner):
     policy_kind: ClassVar[str] = "gaussian-tanh-mean"
     config_class: ClassVar[type] = IQLConfig
 
-    def prepare_data(self, dataset) -> dict[str, np.ndarray]:
+    def prepare_data(self, dataset, experts=None) -> dict[str, np.ndarray]:
         return prepare_data(dataset, self.config)
 
     def init(self, key, obs_dim, act_dim, data=None) -> IQLState:

@@ -13,7 +13,10 @@ A learner plugs in by subclassing `Learner` (a frozen dataclass, so that it is
 hashable and can be a static jit argument) and writing its pure pieces:
 `prepare_data`, `init`, `update`, `actor_params`.  The loop owns only the batch key
 stream; any randomness an update needs (dropout, target noise) lives in the
-learner's own state.
+learner's own state.  Three class flags say what data a learner reads, so that the
+callers (`otpipe.agents.train`, the flows) hand it the right datasets:
+`needs_labels` (trains on a reward-labelled dataset), `needs_experts` (also reads
+the expert demos) and `trains_on_experts` (its dataset *is* the expert demos).
 
 Checkpoints hold the learner state and the loop's key (safetensors, no pickle) plus,
 in their metadata, the step, the history so far and a fingerprint of the run (learner,
@@ -55,12 +58,19 @@ class Learner(abc.ABC):
 
     name: ClassVar[str]
     config_class: ClassVar[type]  # the config dataclass, for building one from overrides
-    policy_kind: ClassVar[str]  # how `otpipe.agents.train.load_policy` rebuilds the actor
+    policy_kind: ClassVar[str]  # a key of `otpipe.agents.policy.POLICY_KINDS`
+    needs_labels: ClassVar[bool] = True  # trains on rewards (IQL, TD3+BC), not on demos alone
+    needs_experts: ClassVar[bool] = False  # `prepare_data` also takes the expert demos (DemoDICE)
+    trains_on_experts: ClassVar[bool] = False  # the dataset to train on is the expert demos (BC)
     config: Any
 
     @abc.abstractmethod
-    def prepare_data(self, dataset) -> dict[str, np.ndarray]:
-        """A `Dataset` as the row arrays `update` trains on (rewards scaled, masks, ...)."""
+    def prepare_data(self, dataset, experts=None) -> dict[str, np.ndarray]:
+        """A `Dataset` as the row arrays `update` trains on (rewards scaled, masks, ...).
+
+        `experts` (a `Dataset` of expert demos) is given exactly to learners with
+        `needs_experts`.
+        """
 
     @abc.abstractmethod
     def init(self, key: jax.Array, obs_dim: int, act_dim: int, data: Mapping[str, np.ndarray]) -> Any:
@@ -75,8 +85,14 @@ class Learner(abc.ABC):
         """The parameters of the policy network, as `policy.safetensors` stores them."""
 
     def obs_normalisation(self, data: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
-        """(mean, std) the policy applies to observations, for learners that normalise them."""
-        return None
+        """(mean, std) the policy applies to observations, for learners that normalise them.
+
+        Learners whose config has `normalise_obs` set standardise by the mean and the
+        std + `obs_std_eps` of `data["observation"]`; the others (IQL) do not.
+        """
+        if not getattr(self.config, "normalise_obs", False):
+            return None
+        return observation_stats(data["observation"], self.config.obs_std_eps)
 
     def sample(self, key: jax.Array, data: Batch) -> Batch:
         """A batch drawn uniformly (with replacement) from the rows of `data`."""
@@ -85,22 +101,23 @@ class Learner(abc.ABC):
         return {k: v[idx] for k, v in data.items()}
 
     def policy(self, state: Any, data: Mapping[str, np.ndarray] | None = None, **metadata) -> NumpyPolicy:
-        """The deterministic evaluation policy in NumPy.
-
-        This default fits IQL-style actors (`GaussianPolicy` with a state-independent
-        log-std and a tanh on the mean); learners with other actors override it.
-        """
+        """The evaluation policy in NumPy (its `mean_action` is the deterministic one)."""
         # Copies, not views: the state's buffers are donated to the next update call.
         params = jax.tree_util.tree_map(np.array, self.actor_params(state))
         norm = self.obs_normalisation(data) if data is not None else None
-        return NumpyPolicy.from_params(
+        return NumpyPolicy.of_kind(
+            self.policy_kind,
             params,
-            int(params["log_std"].shape[0]),
-            squash=False,
             obs_mean=None if norm is None else np.asarray(norm[0], np.float32),
             obs_std=None if norm is None else np.asarray(norm[1], np.float32),
             metadata=metadata,
         )
+
+
+def observation_stats(obs: np.ndarray, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std + eps) per dimension, as TD3+BC and DemoDICE standardise states."""
+    obs = np.asarray(obs, np.float64)
+    return obs.mean(0).astype(np.float32), (obs.std(0) + eps).astype(np.float32)
 
 
 # ---------------------------------------------------------------- the updates

@@ -91,15 +91,47 @@ class GaussianPolicy(nn.Module):
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
 
+class DeterministicPolicy(nn.Module):
+    """a = tanh(MLP(s)): the actor of TD3+BC and BC."""
+
+    act_dim: int
+    hidden: Sequence[int] = (256, 256)
+
+    @nn.compact
+    def __call__(self, obs):
+        return jnp.tanh(MLP(self.hidden, self.act_dim)(obs))
+
+
+def policy_network(kind: str, act_dim: int, hidden: Sequence[int]) -> nn.Module:
+    """The actor network of a policy `kind` (`otpipe.agents.policy.POLICY_KINDS`)."""
+    hidden = tuple(hidden)
+    if kind == "gaussian-tanh-mean":
+        return GaussianPolicy(act_dim, hidden, state_dependent_std=False, tanh_mean=True)
+    if kind in ("tanh-gaussian", "sac-tanh-gaussian"):
+        return GaussianPolicy(act_dim, hidden, state_dependent_std=True)
+    if kind == "deterministic-tanh":
+        return DeterministicPolicy(act_dim, hidden)
+    raise ValueError(f"unknown policy kind {kind!r}")
+
+
+def tanh_gaussian_log_prob(mean, log_std, action, eps: float = 1e-6):
+    """log-density of `action` under tanh(N(mean, std)): the change of variables of
+    `sample_tanh_gaussian`, at the pre-tanh point atanh(action) (clipped inside +-1)."""
+    pre = jnp.arctanh(jnp.clip(action, -1.0 + eps, 1.0 - eps))
+    return gaussian_log_prob(mean, log_std, pre) - _tanh_log_det(pre)
+
+
 def gaussian_log_prob(mean, log_std, x):
     z = (x - mean) * jnp.exp(-log_std)
     return jnp.sum(-0.5 * z**2 - log_std - 0.5 * jnp.log(2 * jnp.pi), -1)
 
 
+def _tanh_log_det(pre):
+    # log|d tanh/dx| written in the numerically stable softplus form.
+    return jnp.sum(2.0 * (jnp.log(2.0) - pre - jax.nn.softplus(-2.0 * pre)), -1)
+
+
 def sample_tanh_gaussian(key, mean, log_std):
     """Reparameterised sample of tanh(N(mean, std)) and its log-density."""
     pre = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
-    action = jnp.tanh(pre)
-    # log|d tanh/dx| written in the numerically stable softplus form.
-    log_det = jnp.sum(2.0 * (jnp.log(2.0) - pre - jax.nn.softplus(-2.0 * pre)), -1)
-    return action, gaussian_log_prob(mean, log_std, pre) - log_det
+    return jnp.tanh(pre), gaussian_log_prob(mean, log_std, pre) - _tanh_log_det(pre)

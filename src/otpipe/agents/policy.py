@@ -2,8 +2,10 @@
 
 A jitted call per environment step costs ~350 us on this CPU (argument handling of
 the parameter pytree); the same 256x256 MLP in NumPy costs a few tens of us, so
-data generation and evaluation run the actor here.  Works for every
-`GaussianPolicy` checkpoint (SAC's tanh-Gaussian and IQL's tanh-mean Gaussian).
+data generation and evaluation run the actor here.  Works for every actor in
+`otpipe.agents.networks` (`POLICY_KINDS` lists them by the `kind` their checkpoints
+carry): SAC's and DemoDICE's tanh-Gaussian, IQL's tanh-mean Gaussian and the
+deterministic tanh actor of TD3+BC and BC.
 """
 
 from __future__ import annotations
@@ -15,6 +17,14 @@ import numpy as np
 
 from otpipe import checkpoint
 
+# kind -> (squash, deterministic): what `NumpyPolicy` does with the network's outputs.
+POLICY_KINDS = {
+    "gaussian-tanh-mean": (False, False),  # IQL
+    "sac-tanh-gaussian": (True, False),  # the online SAC behaviour policies
+    "tanh-gaussian": (True, False),  # DemoDICE
+    "deterministic-tanh": (False, True),  # TD3+BC, BC
+}
+
 
 @dataclasses.dataclass
 class NumpyPolicy:
@@ -25,6 +35,7 @@ class NumpyPolicy:
     obs_mean: np.ndarray | None = None
     obs_std: np.ndarray | None = None
     metadata: dict = dataclasses.field(default_factory=dict)
+    deterministic: bool = False  # the net outputs the pre-tanh action itself (no log-std)
 
     @classmethod
     def from_params(cls, params: dict, act_dim: int, squash: bool, **kwargs) -> "NumpyPolicy":
@@ -34,6 +45,17 @@ class NumpyPolicy:
         log_std = np.asarray(params["log_std"], np.float32) if "log_std" in params else None
         return cls(layers, log_std, squash, act_dim, **kwargs)
 
+    @classmethod
+    def of_kind(cls, kind: str, params: dict, **kwargs) -> "NumpyPolicy":
+        """The policy of a `POLICY_KINDS` actor; `act_dim` read off its output layer."""
+        if kind not in POLICY_KINDS:
+            raise ValueError(f"unknown policy kind {kind!r}; known: {sorted(POLICY_KINDS)}")
+        squash, deterministic = POLICY_KINDS[kind]
+        policy = cls.from_params(params, 0, squash, deterministic=deterministic, **kwargs)
+        width = policy.layers[-1][1].shape[0]  # a state-dependent std doubles the outputs
+        policy.act_dim = width if deterministic or policy.log_std is not None else width // 2
+        return policy
+
     def _forward(self, obs: np.ndarray):
         x = np.asarray(obs, np.float32)
         if self.obs_mean is not None:
@@ -42,6 +64,8 @@ class NumpyPolicy:
             x = x @ w + b
             if i < len(self.layers) - 1:
                 np.maximum(x, 0.0, out=x)
+        if self.deterministic:
+            return x, None
         if self.log_std is None:
             mean, log_std = np.split(x, 2, axis=-1)
         else:
@@ -54,6 +78,8 @@ class NumpyPolicy:
 
     def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         mean, log_std = self._forward(obs)
+        if log_std is None:  # a deterministic policy's sample is its action
+            return np.tanh(mean)
         if self.squash:
             return np.tanh(mean + np.exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32))
         return np.clip(np.tanh(mean) + np.exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32), -1, 1)

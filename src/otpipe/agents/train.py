@@ -11,6 +11,11 @@ A run folder holds, each written atomically:
   with the same arguments continues from it.
 
 `load_policy` and `evaluate_run` read a run folder back.
+
+Which datasets a learner reads follows its class flags (`otpipe.agents.loop.Learner`):
+a labelled dataset (IQL, TD3+BC), the expert demos as the dataset (BC), a dataset
+ranked by its true returns (10% BC), or the unlabeled dataset plus `experts_dir`
+(DemoDICE).  `training_data` says which for the flows.
 """
 
 from __future__ import annotations
@@ -26,14 +31,20 @@ from typing import Any
 import numpy as np
 
 from otpipe import checkpoint
-from otpipe.agents import iql
+from otpipe.agents import bc, demodice, iql, td3bc
 from otpipe.agents.loop import Learner, default_fused, latest_checkpoint, train_offline
-from otpipe.agents.policy import NumpyPolicy
+from otpipe.agents.policy import POLICY_KINDS, NumpyPolicy
 from otpipe.data.schema import META_FILE, read_dataset
 from otpipe.evaluation import EvalResult, evaluate
 from otpipe.io import write_text_atomic
 
-LEARNERS: dict[str, type[Learner]] = {"iql": iql.IQL}
+LEARNERS: dict[str, type[Learner]] = {
+    "iql": iql.IQL,
+    "td3bc": td3bc.TD3BC,
+    "bc": bc.BC,
+    "bc10": bc.TopFractionBC,
+    "demodice": demodice.DemoDICE,
+}
 
 POLICY_FILE = "policy.safetensors"
 HISTORY_FILE = "history.jsonl"
@@ -48,9 +59,7 @@ def make_learner(algo: str, steps: int, config: Mapping[str, Any] | Any | None =
     with a `max_steps` field (a learning-rate schedule horizon) gets `steps` unless the
     overrides name it.
     """
-    if algo not in LEARNERS:
-        raise ValueError(f"unknown algo {algo!r}; known: {sorted(LEARNERS)}")
-    cls = LEARNERS[algo]
+    cls = learner_class(algo)
     if dataclasses.is_dataclass(config):
         return cls(config)
     overrides = dict(config or {})
@@ -65,11 +74,46 @@ def make_learner(algo: str, steps: int, config: Mapping[str, Any] | Any | None =
     return cls(cls.config_class(**overrides))
 
 
+def learner_class(algo: str) -> type[Learner]:
+    if algo not in LEARNERS:
+        raise ValueError(f"unknown algo {algo!r}; known: {sorted(LEARNERS)}")
+    return LEARNERS[algo]
+
+
+def check_labeller(algo: str, labelled: bool) -> None:
+    """A learner that trains on reward labels needs a labeller; one that reads none gets none.
+
+    `labelled`: whether the method has a labeller (not `labeller: none`).  Either
+    mismatch would run silently on the wrong data (IQL on a source dataset's true
+    rewards, or BC next to labels it never reads), so both are errors.
+    """
+    cls = learner_class(algo)
+    if cls.needs_labels and not labelled:
+        raise ValueError(f"learner {algo!r} trains on reward labels: give it a labeller (ot, true, ...), not 'none'")
+    if labelled and not cls.needs_labels:
+        raise ValueError(f"learner {algo!r} reads no reward labels: give it labeller 'none'")
+
+
+def training_data(algo: str, dataset: Path, experts: Path) -> tuple[Path, Path | None]:
+    """(the dataset `algo` trains on, the experts it also reads or None), given the
+    pipeline's (labelled or source) dataset and its expert demos."""
+    cls = learner_class(algo)
+    return (experts if cls.trains_on_experts else dataset), (experts if cls.needs_experts else None)
+
+
 def file_sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _policy_metadata(learner: Learner, dataset, data, steps: int, seed: int) -> dict:
+def _dataset_record(dataset) -> dict:
+    return {
+        "path": str(Path(dataset.path).resolve()),
+        "name": dataset.meta.name,
+        "dataset_json_sha256": file_sha256(Path(dataset.path) / META_FILE),
+    }
+
+
+def _policy_metadata(learner: Learner, dataset, experts, data, steps: int, seed: int) -> dict:
     norm = learner.obs_normalisation(data)
     return {
         "kind": learner.policy_kind,
@@ -83,11 +127,8 @@ def _policy_metadata(learner: Learner, dataset, data, steps: int, seed: int) -> 
         "config": json.loads(json.dumps(dataclasses.asdict(learner.config))),
         "steps": steps,
         "seed": seed,
-        "dataset": {
-            "path": str(Path(dataset.path).resolve()),
-            "name": dataset.meta.name,
-            "dataset_json_sha256": file_sha256(Path(dataset.path) / META_FILE),
-        },
+        "dataset": _dataset_record(dataset),
+        "experts": None if experts is None else _dataset_record(experts),
     }
 
 
@@ -97,6 +138,7 @@ def train(
     *,
     algo: str = "iql",
     steps: int,
+    experts_dir: str | Path | None = None,
     seed: int = 0,
     config: Mapping[str, Any] | Any | None = None,
     log_every: int = 1000,
@@ -106,7 +148,10 @@ def train(
     on_log: Callable[[dict], None] | None = None,
     fused: bool | None = None,
 ) -> dict:
-    """Train `algo` on the labelled dataset at `dataset_dir`; returns the run summary.
+    """Train `algo` on the dataset at `dataset_dir`; returns the run summary.
+
+    The dataset is labelled for learners that need labels and the expert demos for BC;
+    `experts_dir` is the expert demos for learners that read them besides (DemoDICE).
 
     `checkpoint_every` defaults to `10 * log_every`.  With `eval_every`, the policy is
     rolled out `eval_episodes` times in the dataset's env every `eval_every` steps and
@@ -117,8 +162,15 @@ def train(
     out_dir = Path(out_dir)
     dataset = read_dataset(dataset_dir)
     learner = make_learner(algo, steps, config)
-    data = learner.prepare_data(dataset)
+    if learner.needs_experts != (experts_dir is not None):
+        need = "needs the expert demos (experts_dir)" if learner.needs_experts else "reads no expert demos besides its dataset"
+        raise ValueError(f"{algo} {need}")
+    experts = read_dataset(experts_dir) if experts_dir is not None else None
+    data = learner.prepare_data(dataset, experts)
     dataset_hash = file_sha256(Path(dataset_dir) / META_FILE)
+    run_info = {"dataset_json_sha256": dataset_hash}
+    if experts is not None:
+        run_info["experts_json_sha256"] = file_sha256(Path(experts_dir) / META_FILE)
     env_id = dataset.meta.env_id
 
     eval_fn = None
@@ -153,12 +205,12 @@ def train(
         checkpoint_every=checkpoint_every or 10 * log_every,
         eval_fn=eval_fn,
         eval_every=eval_every,
-        run_info={"dataset_json_sha256": dataset_hash},
+        run_info=run_info,
         fused=fused,
     )
     train_s = time.perf_counter() - t_train
 
-    meta = _policy_metadata(learner, dataset, data, steps, seed)
+    meta = _policy_metadata(learner, dataset, experts, data, steps, seed)
     checkpoint.save(out_dir / POLICY_FILE, learner.actor_params(state), meta)
     write_text_atomic(out_dir / HISTORY_FILE, "".join(json.dumps(r) + "\n" for r in history))
     updates = steps - resumed_at
@@ -169,6 +221,7 @@ def train(
         "steps": steps,
         "seed": seed,
         "dataset": meta["dataset"],
+        "experts": meta["experts"],
         "env_id": env_id,
         "resumed_at": resumed_at,
         "updates_this_run": updates,
@@ -203,19 +256,19 @@ def load_policy(run: str | Path) -> NumpyPolicy:
         from otpipe.agents.policy import load_sac_actor
 
         return load_sac_actor(path)
-    if kind != "gaussian-tanh-mean":
+    if kind not in POLICY_KINDS:
         raise ValueError(f"{path}: unknown policy kind {kind!r}")
     import jax  # only where a parameter template is needed
 
-    from otpipe.agents.networks import GaussianPolicy
+    from otpipe.agents.networks import policy_network
 
-    net = GaussianPolicy(meta["act_dim"], tuple(meta["hidden"]), state_dependent_std=False, tanh_mean=True)
+    net = policy_network(kind, meta["act_dim"], meta["hidden"])
     template = net.init(jax.random.PRNGKey(0), np.zeros((1, meta["obs_dim"]), np.float32))["params"]
     params = checkpoint.load(path, template)
     norm = {}
     if meta.get("obs_mean") is not None:
         norm = {"obs_mean": np.asarray(meta["obs_mean"], np.float32), "obs_std": np.asarray(meta["obs_std"], np.float32)}
-    return NumpyPolicy.from_params(params, meta["act_dim"], squash=False, metadata=meta, **norm)
+    return NumpyPolicy.of_kind(kind, params, metadata=meta, **norm)
 
 
 def evaluate_run(run: str | Path, episodes: int = 10, seed: int = 0) -> EvalResult:

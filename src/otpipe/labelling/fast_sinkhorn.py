@@ -44,6 +44,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 from jax import lax
+from jax.nn import logsumexp
 
 from otpipe.labelling.sinkhorn import DEFAULT_THRESHOLD, SinkhornOutput
 
@@ -65,8 +66,11 @@ class _State(NamedTuple):
     valid: jax.Array  # (memory,) bool, which ring-buffer rows hold a difference of this run
     slot: jax.Array  # int32, next ring-buffer row
     iterations: jax.Array  # int32, Anderson steps over all epochs
-    stale: jax.Array  # int32, steps since the error last reached a new low
+    lowest: jax.Array  # lowest error met in any epoch (an epoch's `best` restarts with it)
+    stale: jax.Array  # int32, steps since the error last went below `lowest`
     absorb: jax.Array  # bool, a log scaling left the safe range: start a new epoch
+    restart: jax.Array  # bool, a plain step overflowed or the error stalled: restart exactly
+    plain_left: jax.Array  # int32, plain Sinkhorn steps still to take before extrapolating again
 
 
 def _spd_solve(matrix: jax.Array, rhs: jax.Array) -> jax.Array:
@@ -102,6 +106,9 @@ class AndersonSinkhorn:
     ridge: Tikhonov term of the (unit-diagonal) Anderson normal equations.
     absorb_at: |log scaling| above which the scalings are absorbed into the potentials.
     restart_factor: an error this many times the epoch's best undoes the step.
+    stall: after this many steps without a new lowest error (and every as many more)
+      the next epoch starts with one exact log-domain Sinkhorn step, which brings back
+      kernel entries lost to underflow (and clears a confused Anderson memory).
     patience: stop (not converged) after this many iterations without a new lowest
       error, which means the float32 floor is above the threshold; `None` turns it
       off, and so does `threshold=None` (a fixed budget is fixed).
@@ -115,6 +122,7 @@ class AndersonSinkhorn:
     ridge: float = 1e-6
     absorb_at: float = 30.0
     restart_factor: float = 100.0
+    stall: int = 25
     patience: int | None = 200
 
     def __post_init__(self):
@@ -124,6 +132,8 @@ class AndersonSinkhorn:
             raise ValueError(f"threshold must be positive or None, got {self.threshold}")
         if self.patience is not None and self.patience < 1:
             raise ValueError("patience must be >= 1 or None")
+        if self.stall < 1:
+            raise ValueError("stall must be >= 1")
         if not (self.absorb_at > 0 and self.restart_factor > 1 and self.ridge >= 0 and self.mixing > 0):
             raise ValueError("absorb_at, mixing must be > 0, restart_factor > 1, ridge >= 0")
 
@@ -163,7 +173,8 @@ class AndersonSinkhorn:
             return ~(jnp.maximum(jnp.max(jnp.abs(p.h)), jnp.max(jnp.abs(p.log_u))) <= self.absorb_at)
 
         def step(state: _State, kernel) -> _State:
-            cur = state.cur
+            cur, best = state.cur, state.best
+            plain = ~jnp.any(state.valid)  # an empty memory: this is the plain Sinkhorn step
             if self.memory > 0:
                 # gamma = argmin |r - dR gamma|, on unit-scaled columns, ridge-regularised.
                 gram = state.d_r @ state.d_r.T
@@ -178,20 +189,35 @@ class AndersonSinkhorn:
                 h = cur.h + cur.residual
             new = evaluate(kernel, jnp.where(col_on, h, 0.0))
 
-            blown = ~(new.error <= self.restart_factor * state.best.error)
-            improved = new.error < state.best.error
+            # An extrapolated step is undone (back to the best point, memory cleared) if its
+            # error is non-finite or far above the best; the plain step that follows is kept
+            # unless float32 overflows.  Then, or after `stall` steps without a new best (the
+            # kernel may lack entries that underflowed), the next epoch restarts exactly.
+            finite = jnp.isfinite(new.error)
+            reject = ~finite | (~(new.error <= self.restart_factor * best.error) & ~plain)
+            improved = new.error < best.error
+            # Stagnation counts against the lowest error of all epochs: a restart resets an
+            # epoch's best, and must not reset the patience with it.
+            stale = jnp.where(new.error < state.lowest, 0, state.stale + 1)
             pick = lambda flag, x, y: jax.tree.map(lambda p, q: jnp.where(flag, p, q), x, y)  # noqa: E731
-            best = pick(improved, new, state.best)
-            # (A blown-up step's differences may be non-finite: they are stored as 0, never read.)
-            d_h = state.d_h.at[state.slot].set(jnp.where(blown, 0.0, new.h - cur.h))
-            d_r = state.d_r.at[state.slot].set(jnp.where(blown, 0.0, new.residual - cur.residual))
-            # A blown-up step goes back to the best point with an empty memory.
-            valid = state.valid.at[state.slot].set(True) & ~blown
-            cur = pick(blown, state.best, new)
+            cur = pick(reject, best, new)
+            # (A rejected step's differences may be non-finite: they are stored as 0, never read.)
+            d_h = state.d_h.at[state.slot].set(jnp.where(reject, 0.0, new.h - state.cur.h))
+            d_r = state.d_r.at[state.slot].set(jnp.where(reject, 0.0, new.residual - state.cur.residual))
             return _State(
-                cur, best, d_h, d_r, valid, (state.slot + 1) % memory,
-                state.iterations + 1, jnp.where(improved, 0, state.stale + 1), needs_absorb(cur),
-            )  # fmt: skip
+                cur=cur,
+                best=pick(improved, new, best),
+                d_h=d_h,
+                d_r=d_r,
+                valid=state.valid.at[state.slot].set(self.memory > 0) & ~reject & (state.plain_left <= 0),
+                slot=(state.slot + 1) % memory,
+                iterations=state.iterations + 1,
+                lowest=jnp.minimum(state.lowest, new.error),
+                stale=stale,
+                absorb=needs_absorb(cur),
+                restart=(~finite & plain) | (stale % self.stall == 0) & (stale > 0),
+                plain_left=state.plain_left - 1,
+            )
 
         def going(state: _State):
             go = state.iterations < self.max_iterations
@@ -204,27 +230,46 @@ class AndersonSinkhorn:
                     go &= state.stale < self.patience
             return go
 
+        def exact_step(f, g):
+            """One log-domain Sinkhorn step (g, then f) over every entry: no under- or overflow."""
+            g = jnp.where(both_on, (f[:, None] - cost_matrix) / epsilon, -jnp.inf)
+            g = jnp.where(col_on, epsilon * (log_b - logsumexp(g, axis=0)), 0.0)
+            f = jnp.where(both_on, (g[None, :] - cost_matrix) / epsilon, -jnp.inf)
+            f = jnp.where(row_on, epsilon * (log_a - logsumexp(f, axis=1)), 0.0)
+            return f, g
+
         def epoch(carry):
-            """Absorb the log scalings into the potentials, rebuild the kernel, iterate."""
+            """Move the potentials to the current point, rebuild the kernel, iterate."""
             row_shift, col_shift, state = carry
-            row_shift = row_shift + jnp.where(row_on, epsilon * state.cur.log_u, 0.0)
-            col_shift = col_shift + jnp.where(col_on, epsilon * state.cur.h, 0.0)
+            f = row_shift + jnp.where(row_on, epsilon * state.cur.log_u, 0.0)
+            g = col_shift + jnp.where(col_on, epsilon * state.cur.h, 0.0)
+            # Absorbing the scalings is exact; after a float32 failure an exact log-domain step
+            # also brings back kernel entries that had underflowed.
+            row_shift, col_shift = lax.cond(state.restart, exact_step, lambda f, g: (f, g), f, g)
             kernel = build_kernel(row_shift, col_shift)
             cur = evaluate(kernel, jnp.zeros(m, dtype))
-            # An earlier epoch's best point lives in the old base: the absorbed point replaces it.
-            state = state._replace(cur=cur, best=cur, valid=jnp.zeros(memory, bool))
+            # An earlier epoch's best point lives in the old base: the new start replaces it.
             # At least one step per epoch, so that epochs cannot repeat without progress.
-            state = state._replace(absorb=jnp.asarray(False))
-            state = lax.while_loop(lambda s: going(s) & ~s.absorb, lambda s: step(s, kernel), state)
+            # After a restart the next `stall` steps are plain: where the error stalls the
+            # scalings usually have to drift (a support that underflowed), which
+            # extrapolation only disturbs.
+            state = state._replace(
+                cur=cur, best=cur, valid=jnp.zeros(memory, bool), absorb=jnp.asarray(False), restart=jnp.asarray(False),
+                plain_left=jnp.where(state.restart, self.stall, 0).astype(jnp.int32),
+            )  # fmt: skip
+            state = lax.while_loop(
+                lambda s: going(s) & ~s.absorb & ~s.restart, lambda s: step(s, kernel), state
+            )
             return row_shift, col_shift, state
 
         # The first epoch builds the kernel of the reduced costs (h = log u = 0 absorb nothing).
-        zero = jnp.zeros((), jnp.int32)
+        zero, no = jnp.zeros((), jnp.int32), jnp.asarray(False)
         start = _Point(jnp.zeros(m, dtype), jnp.zeros(n, dtype), jnp.zeros(m, dtype), jnp.asarray(jnp.inf, dtype))
         empty = jnp.zeros((memory, m), dtype)
-        state = _State(start, start, empty, empty, jnp.zeros(memory, bool), zero, zero, zero, jnp.asarray(True))
+        inf = jnp.asarray(jnp.inf, dtype)
+        state = _State(start, start, empty, empty, jnp.zeros(memory, bool), zero, zero, inf, zero, ~no, no, zero)
         row_shift, col_shift, state = lax.while_loop(
-            lambda carry: going(carry[2]) & carry[2].absorb, epoch, (row_shift, col_shift, state)
+            lambda carry: going(carry[2]) & (carry[2].absorb | carry[2].restart), epoch, (row_shift, col_shift, state)
         )
 
         out = state.best  # the lowest error met in the last epoch (the last point when converged)

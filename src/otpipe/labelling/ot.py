@@ -19,7 +19,10 @@ the solve converged; `ot_rewards` returns only the rewards and warns
 
 Shapes: episodes and experts are padded with zero-weight atoms to a few bucket lengths
 (powers of two up to `pad_multiple`, multiples of it above) so that jit compiles a few
-shapes only, and episodes of one bucket are solved together under `vmap`.
+shapes only.  All episodes of one bucket are solved against all experts of one bucket
+in one compiled call (`_solve_bucket`), their episodes split over the local devices
+with `shard_map`; a shard of a dataset is labelled by as many calls as it has pairs
+of length buckets (usually one or two).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 import numpy as np
 import pyarrow as pa
 
@@ -69,9 +73,10 @@ class OTConfig:
       hopper episodes (the most sensitive MuJoCo case, T / d largest) the rewards'
       max relative error was ~2-3x the threshold: 1e-4 keeps them within ~3e-4.
     max_iterations: safety cap on Sinkhorn iterations (the exact count without threshold).
-    check_every: iterations between two marginal-error evaluations.  The Anderson
-      solver gets its error free with every iteration, so there this only rounds a
-      converged count up to a multiple (1 is a little faster).
+    check_every: iterations between two marginal-error evaluations; `None` picks
+      each solver's own default: 10 for "sinkhorn" (an evaluation costs about an
+      iteration there), 1 for "anderson" (its error comes free with every iteration,
+      so a larger value only rounds the converged count up).
     algorithm: how the plan is solved.  "anderson" (`fast_sinkhorn.AndersonSinkhorn`,
       kernel-domain, Anderson-accelerated: ~50-250 instead of 1000-6500 iterations
       on hopper episodes, each ~7x cheaper), "sinkhorn" (`sinkhorn.Sinkhorn`, plain
@@ -95,7 +100,7 @@ class OTConfig:
     divide_by_dim: bool = True
     threshold: float | None = 1e-6
     max_iterations: int = 10_000
-    check_every: int = 10
+    check_every: int | None = None
     algorithm: str = "auto"
     pad_multiple: int = 64
     batch_size: int | None = None
@@ -124,7 +129,8 @@ class OTConfig:
         if algorithm == "auto":
             algorithm = "sinkhorn" if self.threshold is None else "anderson"
         kind = AndersonSinkhorn if algorithm == "anderson" else Sinkhorn
-        return kind(threshold=self.threshold, max_iterations=self.max_iterations, check_every=self.check_every)
+        every = {} if self.check_every is None else {"check_every": self.check_every}
+        return kind(threshold=self.threshold, max_iterations=self.max_iterations, **every)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -256,22 +262,88 @@ def _pad(points: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
     return padded, weights
 
 
-@functools.partial(jax.jit, static_argnames=("cost_fn", "solver"))
-def _solve_batch(x, a, y, b, epsilon, *, cost_fn: CostFn, solver):
-    """Per-step costs of a batch of padded episodes `x (B, n, d)` against one expert `y (m, d)`."""
+def _buckets(clouds: Sequence[np.ndarray], pad_multiple: int) -> dict[int, list[int]]:
+    """Indices of the clouds by padded length, in order."""
+    buckets: dict[int, list[int]] = {}
+    for i, cloud in enumerate(clouds):
+        buckets.setdefault(bucket_length(len(cloud), pad_multiple), []).append(i)
+    return buckets
 
-    def one(x, a):
+
+def _stack_padded(clouds: Sequence[np.ndarray], length: int) -> tuple[np.ndarray, np.ndarray]:
+    pairs = [_pad(c, length) for c in clouds]
+    return np.stack([p for p, _ in pairs]), np.stack([w for _, w in pairs])
+
+
+@functools.cache
+def _episode_mesh() -> jax.sharding.Mesh:
+    """A 1-D mesh over this process's devices: a call's episodes are split along it."""
+    devices = jax.local_devices()
+    return jax.make_mesh((len(devices),), ("episodes",), devices=devices)
+
+
+def _split_over_devices() -> jax.sharding.NamedSharding:
+    return jax.sharding.NamedSharding(_episode_mesh(), jax.sharding.PartitionSpec("episodes"))
+
+
+@functools.partial(jax.jit, static_argnames=("cost_fn", "solver", "batch"))
+def _solve_bucket(xs, ws, valid, ys, bs, epsilon, *, cost_fn: CostFn, solver, batch: int):
+    """Per-step costs of padded episodes `xs (N, n, d)` against padded experts `ys (E, m, d)`.
+
+    One compiled call: `shard_map` splits the N episodes over the local devices, and
+    each device runs its episodes one group of `batch` after another (`lax.map`)
+    against every expert in turn.  A group of one is solved without `vmap`: a vmapped
+    while loop selects its whole state every iteration and runs until its slowest
+    member converges, which made the Anderson solver ~30% slower per episode on CPU;
+    such a solve is also skipped outright (`lax.cond`) where `valid` marks filler.
+    Returns `(step_cost (N, E, n), iterations, marginal_error, converged (N, E))`.
+    """
+
+    def one(x, a, y, b):
         cost = cost_fn(x, y)
         out: SinkhornOutput = solver(cost, a, b, epsilon)
         step_cost = jnp.sum(jnp.exp(out.log_plan(cost, epsilon)) * cost, axis=1)
         return step_cost, out.iterations, out.marginal_error, out.converged
 
-    if x.shape[0] == 1:
-        # A batch of one (the CPU default) without vmap: a vmapped while loop selects its
-        # whole state every iteration and batches its matrix-vector products, which made
-        # the Anderson solver ~30% slower per episode.
-        return jax.tree.map(lambda out: out[None], one(x[0], a[0]))
-    return jax.vmap(one)(x, a)
+    def against_experts(solve_group):
+        return lambda group: lax.map(lambda yb: solve_group(*group, *yb), (ys, bs))
+
+    if batch == 1:
+
+        def solve_group(x, a, ok, y, b):
+            solved = lambda: jax.tree.map(lambda v: v[None], one(x[0], a[0], y, b))  # noqa: E731
+            skipped = lambda: jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(solved))  # noqa: E731
+            return lax.cond(ok[0], solved, skipped)
+
+        def per_device(xs, ws, valid):
+            groups = (xs[:, None], ws[:, None], valid[:, None])
+            out = lax.map(against_experts(solve_group), groups)  # (N_local, E, 1, ...)
+            return jax.tree.map(lambda v: v[:, :, 0], out)
+
+    else:
+
+        def solve_group(x, a, ok, y, b):
+            return jax.vmap(lambda x, a: one(x, a, y, b))(x, a)
+
+        def per_device(xs, ws, valid):
+            shape = (-1, batch)
+            groups = (xs.reshape(shape + xs.shape[1:]), ws.reshape(shape + ws.shape[1:]), valid.reshape(shape))
+            out = lax.map(against_experts(solve_group), groups)  # (groups, E, batch, ...)
+            return jax.tree.map(lambda v: jnp.swapaxes(v, 1, 2).reshape((-1,) + v.shape[1:2] + v.shape[3:]), out)
+
+    spec = jax.sharding.PartitionSpec("episodes")
+    sharded = jax.shard_map(
+        per_device, mesh=_episode_mesh(), in_specs=(spec, spec, spec), out_specs=spec, check_vma=False
+    )
+    return sharded(xs, ws, valid)
+
+
+def _call_size(count: int, batch: int, devices: int) -> int:
+    """Episodes per call: `count` rounded up to a power of two (few compiled shapes), then
+    to a multiple of `batch * devices`; the filler is skipped (or, in a vmapped group,
+    a copy that converges with its group)."""
+    unit = batch * devices
+    return -(-(1 << max(0, (count - 1).bit_length())) // unit) * unit
 
 
 def _as_clouds(name: str, clouds: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -311,6 +383,35 @@ def _solve_against(
                 yield (members[k], *(out[row] for out in outs))
 
 
+def _solve_all(episodes, experts, config: OTConfig, cost_fn: CostFn, solver):
+    """Step costs and reports of every (episode, expert) pair, one compiled call per
+    pair of length buckets: `(step_costs[i][e], iterations, marginal_error, converged)`."""
+    shape = (len(episodes), len(experts))
+    converged, iterations = np.zeros(shape, bool), np.zeros(shape, np.int64)
+    marginal_error = np.zeros(shape, np.float64)
+    step_costs: list[list[np.ndarray | None]] = [[None] * len(experts) for _ in episodes]
+    devices = len(jax.local_devices())
+    batch_size = config.batch_size or (1 if jax.default_backend() == "cpu" else 16)
+    for m, expert_ids in _buckets(experts, config.pad_multiple).items():
+        ys, bs = _stack_padded([experts[e] for e in expert_ids], m)
+        for n, members in _buckets(episodes, config.pad_multiple).items():
+            batch = max(1, min(batch_size, MAX_BATCH_ELEMENTS // (n * m), 1 << (len(members) - 1).bit_length()))
+            size = _call_size(len(members), batch, devices)
+            # Filler repeats the first member, so a vmapped group converges as fast as without it.
+            rows = np.concatenate([members, np.full(size - len(members), members[0])])
+            xs, ws = _stack_padded([episodes[i] for i in rows], n)
+            valid = np.arange(size) < len(members)
+            # Placed split over the devices already: shard_map takes its inputs as they lie.
+            xs, ws, valid = jax.device_put((xs, ws, valid), _split_over_devices())
+            outs = _solve_bucket(xs, ws, valid, ys, bs, config.epsilon, cost_fn=cost_fn, solver=solver, batch=batch)
+            costs, its, errs, convs = jax.device_get(outs)
+            for row, i in enumerate(members):
+                for col, e in enumerate(expert_ids):
+                    step_costs[i][e] = np.asarray(costs[row, col, : len(episodes[i])], np.float32)
+                    iterations[i, e], marginal_error[i, e], converged[i, e] = its[row, col], errs[row, col], convs[row, col]
+    return step_costs, iterations, marginal_error, converged
+
+
 def _label(
     episodes: Sequence[np.ndarray],
     experts: Sequence[np.ndarray],
@@ -329,34 +430,21 @@ def _label(
         SQUASHINGS[config.squashing], dim=dim, alpha=config.alpha, beta=config.beta, divide_by_dim=config.divide_by_dim
     )
 
-    buckets: dict[int, list[int]] = {}
-    for i, ep in enumerate(episodes):
-        buckets.setdefault(bucket_length(len(ep), config.pad_multiple), []).append(i)
-    padded = {}
-    for n, members in buckets.items():
-        pairs = [_pad(episodes[i], n) for i in members]
-        padded[n] = (np.stack([p for p, _ in pairs]), np.stack([w for _, w in pairs]))
-
-    shape = (len(episodes), len(experts))
-    converged, iterations = np.zeros(shape, bool), np.zeros(shape, np.int64)
-    marginal_error, reward_sums = np.zeros(shape, np.float64), np.full(shape, -np.inf)
-    rewards: list[np.ndarray | None] = [None] * len(episodes)
-    step_costs: list[np.ndarray | None] = [None] * len(episodes)
-    chosen = np.zeros(len(episodes), np.int64)
-    for e, expert in enumerate(experts):
-        for i, step_cost, its, err, conv in _solve_against(expert, buckets, padded, config, cost_fn, solver):
-            length = len(episodes[i])
-            cost_i = np.asarray(step_cost[:length], np.float32)
-            reward_i = np.asarray(squash(cost_i.astype(np.float64), length=length), np.float32)
-            converged[i, e], iterations[i, e], marginal_error[i, e] = conv, its, err
-            reward_sums[i, e] = np.sum(reward_i, dtype=np.float64)
-            # Only a strictly larger sum replaces: ties keep the first expert, as argmax does.
-            if rewards[i] is None or reward_sums[i, e] > reward_sums[i, chosen[i]]:
-                rewards[i], step_costs[i], chosen[i] = reward_i, cost_i, e
+    step_costs, iterations, marginal_error, converged = _solve_all(episodes, experts, config, cost_fn, solver)
+    reward_sums = np.zeros((len(episodes), len(experts)), np.float64)
+    rewards, chosen_costs = [], []
+    for i, per_expert in enumerate(step_costs):
+        length = len(episodes[i])
+        squashed = [np.asarray(squash(c.astype(np.float64), length=length), np.float32) for c in per_expert]
+        reward_sums[i] = [np.sum(r, dtype=np.float64) for r in squashed]
+        best = int(np.argmax(reward_sums[i]))  # ties keep the first expert
+        rewards.append(squashed[best])
+        chosen_costs.append(per_expert[best])
+    chosen = np.argmax(reward_sums, axis=1)
 
     return OTResult(
         rewards=tuple(_frozen(r) for r in rewards),
-        step_costs=tuple(_frozen(c) for c in step_costs),
+        step_costs=tuple(_frozen(c) for c in chosen_costs),
         chosen_expert=_frozen(chosen),
         reward_sums=_frozen(reward_sums),
         converged=_frozen(converged),
@@ -378,7 +466,7 @@ def ot_label(
     divide_by_dim: bool = OTConfig.divide_by_dim,
     threshold: float | None = OTConfig.threshold,
     max_iterations: int = OTConfig.max_iterations,
-    check_every: int = OTConfig.check_every,
+    check_every: int | None = OTConfig.check_every,
     algorithm: str = OTConfig.algorithm,
     pad_multiple: int = OTConfig.pad_multiple,
     batch_size: int | None = OTConfig.batch_size,

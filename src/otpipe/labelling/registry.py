@@ -1,13 +1,20 @@
 """Every labeller behind one call: rewards for the rows of a dataset (shard).
 
 A labeller maps `(dataset, experts, params) -> Labels`: one float32 reward per row
-in table order, plus a JSON-able `info` record (e.g. OT's convergence report).  Labellers that work per episode (OT, PWIL, SEABO) label any shard
-independently, which is what lets the flow map them over episode shards.
+in table order, plus a JSON-able `info` record (e.g. OT's convergence report).
+Labellers that work per episode or per row (OT, PWIL, SEABO, UDS) label any shard
+independently, which is what lets the flow map them over episode shards.  ORIL does
+not: its discriminator is trained on the unlabeled states it is given, so each shard
+would get a discriminator of its own.
+
+Each labeller lives in its own module (`uds`, `oril`, `pwil`, `seabo`, with a pure
+function on arrays and the adapter registered here); they are imported on first use.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -17,7 +24,6 @@ import pyarrow as pa
 from otpipe.data.schema import Dataset, DatasetError
 
 
-
 @dataclasses.dataclass(frozen=True)
 class Labels:
     rewards: np.ndarray
@@ -25,6 +31,15 @@ class Labels:
 
 
 Labeller = Callable[[Dataset, Dataset, Mapping[str, Any]], Labels]
+
+
+def config_from_params(method: str, config_class: type, params: Mapping[str, Any]):
+    """`config_class(**params)`, refusing keys that are not its fields by name."""
+    known = {f.name for f in dataclasses.fields(config_class)}
+    unknown = set(params) - known
+    if unknown:
+        raise ValueError(f"labeller {method!r}: unknown parameters {sorted(unknown)}; known: {sorted(known)}")
+    return config_class(**params)
 
 
 def true_rewards(dataset: Dataset, experts: Dataset, params: Mapping[str, Any]) -> Labels:
@@ -39,11 +54,7 @@ def true_rewards(dataset: Dataset, experts: Dataset, params: Mapping[str, Any]) 
 def ot_labeller(dataset: Dataset, experts: Dataset, params: Mapping[str, Any]) -> Labels:
     from otpipe.labelling.ot import OTConfig, ot_label_dataset
 
-    known = {f.name for f in dataclasses.fields(OTConfig)}
-    unknown = set(params) - known
-    if unknown:
-        raise ValueError(f"labeller 'ot': unknown parameters {sorted(unknown)}; known: {sorted(known)}")
-    result = ot_label_dataset(dataset, experts, OTConfig(**params))
+    result = ot_label_dataset(dataset, experts, config_from_params("ot", OTConfig, params))
     result.warn_if_not_converged()
     ids = dataset.episode_bounds()[0]
     info = {
@@ -56,7 +67,35 @@ def ot_labeller(dataset: Dataset, experts: Dataset, params: Mapping[str, Any]) -
     return Labels(result.flat_rewards(), info)
 
 
-LABELLERS: dict[str, Labeller] = {"true": true_rewards, "ot": ot_labeller}
+def _imported_on_call(module: str, name: str) -> Labeller:
+    """`otpipe.labelling.<module>.<name>`, imported when first called (the modules import
+    `Labels` from here, so importing them at the top would be circular)."""
+
+    def labeller(dataset: Dataset, experts: Dataset, params: Mapping[str, Any]) -> Labels:
+        return getattr(importlib.import_module(f"otpipe.labelling.{module}"), name)(dataset, experts, params)
+
+    labeller.__name__ = labeller.__qualname__ = name
+    return labeller
+
+
+LABELLERS: dict[str, Labeller] = {
+    "true": true_rewards,
+    "ot": ot_labeller,
+    "uds": _imported_on_call("uds", "uds_labeller"),
+    "oril": _imported_on_call("oril", "oril_labeller"),
+    "pwil": _imported_on_call("pwil", "pwil_labeller"),
+    "seabo": _imported_on_call("seabo", "seabo_labeller"),
+}
+
+
+# Labellers that must see the whole dataset at once (they fit a model to it).
+WHOLE_DATASET = frozenset({"oril"})
+
+
+def labels_per_shard(name: str) -> bool:
+    """Whether `name` labels any episode shard on its own (so shards can be mapped)."""
+    get_labeller(name)
+    return name not in WHOLE_DATASET
 
 
 def get_labeller(name: str) -> Labeller:

@@ -1,0 +1,143 @@
+"""Behaviour cloning: TD3+BC's deterministic tanh actor regressed onto the dataset's actions.
+
+Two learners, one update (mean squared error of `pi(s)` to `a`, on states
+standardised like TD3+BC's), after CORL's `any_percent_bc`:
+
+- `bc` trains on the expert demos alone.  It `trains_on_experts`: the flow hands it
+  the experts as its dataset, and on the command line it is
+  `otpipe train EXPERT_DATASET --algo bc`.
+- `bc10` is "10% BC" (percentile BC, Chen et al. 2021): BC on the best `top_fraction`
+  of the given dataset's episodes by their *true* return (at least one episode).  The
+  true rewards are the `true_reward` column of a labelled dataset, or the rewards of
+  a dataset no labeller wrote (a source dataset); without either it is an error,
+  never a silent ranking by learned labels.
+
+Neither reads reward labels (`needs_labels = False`): in a pipeline config they run
+with `labeller: none`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import flax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from otpipe.agents.loop import Learner
+from otpipe.agents.networks import DeterministicPolicy
+from otpipe.agents.td3bc import init_actor, normalisation_arrays
+from otpipe.data.experts import top_k_episode_ids
+from otpipe.data.schema import Dataset
+
+
+@dataclasses.dataclass(frozen=True)
+class BCConfig:
+    """CORL's BC settings: 256x256 tanh actor, Adam 3e-4, batch 256, standardised states."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    lr: float = 3e-4
+    batch_size: int = 256
+    normalise_obs: bool = True
+    obs_std_eps: float = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class TopFractionBCConfig(BCConfig):
+    top_fraction: float = 0.1  # of the episodes, ranked by true return
+
+
+@flax.struct.dataclass
+class BCState:
+    actor: dict
+    actor_opt: optax.OptState
+    obs_mean: jnp.ndarray
+    obs_std: jnp.ndarray
+    steps: jnp.ndarray
+
+
+def init(key, obs_dim: int, act_dim: int, cfg: BCConfig = BCConfig(), norm=None) -> BCState:
+    actor = init_actor(key, obs_dim, act_dim, cfg.hidden)
+    obs_mean, obs_std = normalisation_arrays(norm, obs_dim)
+    return BCState(actor, optax.adam(cfg.lr).init(actor), obs_mean, obs_std, jnp.zeros((), jnp.int32))
+
+
+def update(state: BCState, batch: dict, cfg: BCConfig) -> tuple[BCState, dict]:
+    actor_net = DeterministicPolicy(batch["action"].shape[-1], cfg.hidden)
+    tx = optax.adam(cfg.lr)
+    obs = (batch["observation"] - state.obs_mean) / state.obs_std
+
+    def loss(params):
+        return ((actor_net.apply({"params": params}, obs) - batch["action"]) ** 2).mean()
+
+    value, grads = jax.value_and_grad(loss)(state.actor)
+    upd, opt = tx.update(grads, state.actor_opt, state.actor)
+    return BCState(optax.apply_updates(state.actor, upd), opt, state.obs_mean, state.obs_std, state.steps + 1), {"bc_loss": value}
+
+
+def state_action_arrays(dataset: Dataset) -> dict[str, np.ndarray]:
+    return {"observation": dataset.column("observation").astype(np.float32), "action": dataset.column("action").astype(np.float32)}
+
+
+def true_reward_column(dataset: Dataset) -> str:
+    """The column holding the dataset's true rewards (see the module docstring)."""
+    if "true_reward" in dataset.table.column_names:
+        return "true_reward"
+    if dataset.meta.labeller is None and dataset.labelled:
+        return "reward"
+    raise ValueError(
+        f"{dataset.path or dataset.meta.name}: no true rewards to rank episodes by "
+        f"({'labelled by ' + dataset.meta.labeller.get('method', '?') if dataset.meta.labeller else 'unlabelled'}, "
+        "no true_reward column); top-fraction BC needs a dataset with its true rewards"
+    )
+
+
+def best_episodes(dataset: Dataset, fraction: float) -> Dataset:
+    """The best `fraction` of the episodes by true return (at least one), as a dataset."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"top_fraction={fraction} must be in (0, 1]")
+    k = max(1, int(fraction * dataset.meta.episodes + 1e-9))
+    ids = top_k_episode_ids(dataset, k, "return", true_reward_column(dataset))
+    table = dataset.select_episodes(ids)
+    meta = dataclasses.replace(dataset.meta, episodes=len(ids), transitions=table.num_rows)
+    return Dataset(meta, table, dataset.path)
+
+
+@dataclasses.dataclass(frozen=True)
+class BC(Learner):
+    """BC on the expert demos: the dataset it is given *is* the demos."""
+
+    config: BCConfig = BCConfig()
+    name: ClassVar[str] = "bc"
+    policy_kind: ClassVar[str] = "deterministic-tanh"
+    config_class: ClassVar[type] = BCConfig
+    needs_labels: ClassVar[bool] = False
+    trains_on_experts: ClassVar[bool] = True
+
+    def prepare_data(self, dataset, experts=None) -> dict[str, np.ndarray]:
+        return state_action_arrays(dataset)
+
+    def init(self, key, obs_dim, act_dim, data=None) -> BCState:
+        return init(key, obs_dim, act_dim, self.config, self.obs_normalisation(data))
+
+    def update(self, state: BCState, batch: dict) -> tuple[BCState, dict]:
+        return update(state, batch, self.config)
+
+    def actor_params(self, state: BCState) -> dict:
+        return state.actor
+
+
+@dataclasses.dataclass(frozen=True)
+class TopFractionBC(BC):
+    """"10% BC": BC on the dataset's best `top_fraction` episodes by true return."""
+
+    config: TopFractionBCConfig = TopFractionBCConfig()
+    name: ClassVar[str] = "bc10"
+    config_class: ClassVar[type] = TopFractionBCConfig
+    trains_on_experts: ClassVar[bool] = False
+
+    def prepare_data(self, dataset, experts=None) -> dict[str, np.ndarray]:
+        return state_action_arrays(best_episodes(dataset, self.config.top_fraction))

@@ -1,0 +1,30 @@
+"""Where mapped tasks run: this process's threads, or a Dask cluster.
+
+The label shards are independent and CPU-bound, so they are what a cluster helps
+with.  `task_runner(config)` gives the Prefect task runner for `RunnerConfig`:
+
+- `local`: Prefect's thread pool (the shards share this process and its devices);
+- `dask` with an `address`: an existing cluster (`tcp://host:8786`); its workers
+  must have otpipe installed, this checkout's `tasks/` importable and the
+  workspace (`$OTPIPE_HOME`) on a shared filesystem, since tasks exchange paths;
+- `dask` without an address: a `distributed.LocalCluster` of `workers`
+  single-threaded worker processes on this machine, started for the run and
+  stopped after it.
+"""
+
+from __future__ import annotations
+
+from prefect.task_runners import TaskRunner, ThreadPoolTaskRunner
+
+from otpipe.config import RunnerConfig
+
+
+def task_runner(config: RunnerConfig) -> TaskRunner:
+    if config.kind == "local":
+        return ThreadPoolTaskRunner(max_workers=config.workers)  # None: Prefect's default
+    from prefect_dask import DaskTaskRunner
+
+    if config.address:
+        return DaskTaskRunner(address=config.address)
+    # One thread per worker process: XLA already spreads one solve over the cores it has.
+    return DaskTaskRunner(cluster_kwargs={"n_workers": config.workers or 2, "threads_per_worker": 1, "processes": True, "dashboard_address": None})
