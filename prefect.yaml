@@ -18,3 +18,32 @@ deployments:
     work_pool:
       name: otpipe-process
       work_queue_name: default
+  # New logs (issue 6): `otpipe logs push` / `otpipe logs watch` emit otpipe.logs.arrived;
+  # the trigger passes the config file the event names (its parameters are not
+  # templated at deploy time, so the event template reaches the automation as written).
+  - name: scheduled
+    entrypoint: flows/relabel.py:relabel
+    description: Label the new log files in the pipeline's inbox and append them as the next version of its labelled dataset.
+    parameters:
+      config: conf/quickstart.yaml
+    schedules:
+      - cron: "0 * * * *"
+    work_pool:
+      name: otpipe-process
+      work_queue_name: default
+  - name: on-new-logs
+    entrypoint: flows/relabel.py:relabel
+    description: The relabel flow, run by the event otpipe.logs.arrived.
+    parameters:
+      config: conf/quickstart.yaml
+    triggers:
+      - type: event
+        name: relabel when logs arrive
+        expect: ["otpipe.logs.arrived"]
+        match:
+          prefect.resource.id: "otpipe.inbox.*"
+        parameters:
+          config: "{{ event.payload.config }}"
+    work_pool:
+      name: otpipe-process
+      work_queue_name: default

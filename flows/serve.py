@@ -11,26 +11,11 @@ import os
 import subprocess
 import sys
 import time
-import urllib.error
 import urllib.parse
-import urllib.request
 from pathlib import Path
 
 from otpipe import workspace
-
-DEFAULT_API_URL = "http://127.0.0.1:4200/api"
-
-
-def api_url() -> str:
-    return os.environ.get("PREFECT_API_URL") or DEFAULT_API_URL
-
-
-def server_answers(url: str, timeout: float = 2.0) -> bool:
-    try:
-        with urllib.request.urlopen(f"{url.rstrip('/')}/health", timeout=timeout) as response:
-            return response.status == 200
-    except (urllib.error.URLError, OSError):
-        return False
+from otpipe.events import api_url, server_answers
 
 
 def ensure_server(url: str, wait_s: float = 90.0) -> subprocess.Popen | None:
@@ -59,9 +44,11 @@ def ensure_server(url: str, wait_s: float = 90.0) -> subprocess.Popen | None:
 
 
 def deployments():
+    from flows import relabel
     from flows.label_and_train import DEFAULT_CONFIG, label_and_train
 
     yield label_and_train.to_deployment(name="default", parameters={"config": DEFAULT_CONFIG, "overrides": {}})
+    yield from relabel.deployments(DEFAULT_CONFIG)  # relabel/scheduled, relabel/on-new-logs
 
 
 def main() -> None:

@@ -7,10 +7,12 @@ MLflow is reached through explicit run ids (`otpipe.tracking.Tracker`).
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig
-from otpipe.data.schema import read_dataset
+from otpipe.data.schema import META_FILE, read_dataset, read_meta
+from otpipe.relabel import RelabelResult
 from otpipe.report import plot_learning_curves, plot_longest_episode
 from otpipe.tracking import Tracker
 
@@ -64,3 +66,35 @@ def record_method(
     tracker.log_metrics(method_run, {"normalized_score_mean": sum(scores) / len(scores), "wall_s": wall_s})
     tracker.end_run(method_run)
     return {"method": method.name, "scores": scores, "label_quality": quality, "wall_s": wall_s, "labelled_dataset": str(labelled)}
+
+
+def record_relabel(tracker: Tracker, run_id: str, result: RelabelResult) -> None:
+    """A relabel run: what it took, what it added, the labels' statistics, the version;
+    the run's full summary and the version's `dataset.json` (its manifest) as artifacts."""
+    intake = result.intake
+    metrics = {
+        "files_taken": len(intake.new),
+        "files_duplicate": len(intake.duplicates),
+        "files_quarantined": len(intake.quarantined),
+        "files_waiting": len(intake.waiting),
+        "episodes_added": result.episodes_added,
+        "transitions_added": result.transitions_added,
+        "version": result.version or 0,
+        "new_version": int(result.new_version),
+        **{f"label_{k}": v for k, v in result.labels.items()},
+    }
+    if result.version_path:
+        meta = read_meta(result.version_path)
+        metrics.update(dataset_episodes=meta.episodes, dataset_transitions=meta.transitions)
+    tracker.log_metrics(run_id, metrics)
+    names = lambda records: ", ".join(r["file"] for r in records)[:4000] or "-"  # noqa: E731
+    tracker.set_tags(run_id, {
+        "relabel.version": result.version, "relabel.version_path": result.version_path or "-",
+        "relabel.files_taken": names(intake.new), "relabel.files_quarantined": names(intake.quarantined),
+    })
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = Path(tmp) / "relabel.json"
+        summary.write_text(json.dumps(result.as_dict(), indent=2, default=str))
+        tracker.log_artifact(run_id, summary)
+    if result.new_version:
+        tracker.log_artifact(run_id, Path(result.version_path) / META_FILE, f"v{result.version:04d}")

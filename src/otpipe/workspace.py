@@ -26,3 +26,16 @@ def downloads_dir() -> Path:
 
 def datasets_dir() -> Path:
     return subdir("datasets")
+
+
+def prefect_defaults() -> None:
+    """Prefect's settings for otpipe, unless already in the environment; call before
+    Prefect reads its settings (its first import).  Its home and persisted results
+    under `$OTPIPE_HOME`, no analytics (these machines have no internet), and a
+    patient start-up for a temporary server on a busy 2-core machine."""
+    root = home()
+    os.environ.setdefault("PREFECT_HOME", str(root / "prefect"))
+    os.environ.setdefault("PREFECT_LOCAL_STORAGE_PATH", str(root / "prefect" / "results"))
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
+    os.makedirs(os.environ["PREFECT_HOME"], exist_ok=True)

@@ -137,7 +137,10 @@ def test_relative_config_resolves_against_the_repo_root(tmp_path, monkeypatch):
 def test_served_deployment_runs_from_the_cli_and_records_in_mlflow(prefect_server, tiny_config, isolated_home, tmp_path):
     url = prefect_server
     # The serve process and its flow runs write to this test's workspace.
-    env = clean_env(PREFECT_API_URL=url, OTPIPE_HOME=str(isolated_home), PREFECT_HOME=str(isolated_home / "prefect"))
+    env = clean_env(
+        PREFECT_API_URL=url, OTPIPE_HOME=str(isolated_home), PREFECT_HOME=str(isolated_home / "prefect"),
+        OTPIPE_RELABEL_CRON="0 0 1 1 *",  # the served relabel/scheduled must not fire during the test
+    )
     serve_log = tmp_path / "serve.log"
     server = start([sys.executable, "-m", "flows.serve"], env, serve_log)
     try:

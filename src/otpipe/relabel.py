@@ -1,0 +1,309 @@
+"""Relabelling new logs: inbox files -> checked -> their episodes -> labels -> a new version.
+
+The steps are plain functions over files, which the `relabel` flow runs as tasks
+(labelling through the same cached shard tasks as label-and-train):
+
+1. `take_inbox`: which waiting files are new, which are copies of ingested ones
+   (same sha256), which are broken (moved to quarantine, with the reason);
+2. `stage_logs`: the new files' episodes as one dataset, renumbered to follow the
+   store's episode ids (each file's original ids are kept in the manifest);
+3. labelling the staged episodes against the pipeline's experts;
+4. `commit_labelled`: the next version of the store (`VersionedDataset.append`);
+5. `archive_taken`: the taken files leave the inbox.  Only after the commit, so a
+   crash in between leaves files whose hashes are in the manifest, which the next
+   run archives as duplicates without adding anything.
+
+`relabel_inbox` runs 1-5 in one process, under the store's lock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from otpipe import workspace
+from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig
+from otpipe.data.inbox import Inbox, sha256_file
+from otpipe.data.logs import CONTRACT_COLUMNS, file_env_id, read_log_file
+from otpipe.data.schema import Dataset, DatasetError, DatasetMeta, arrow_schema, check_schema, created_by, read_dataset, read_meta, write_dataset
+from otpipe.data.versions import WORK_PREFIX, VersionedDataset, next_episode_id
+from otpipe.labelling.quality import label_quality
+
+REWARD_LABELLER = "true"  # the one labeller that needs rewards in the logs
+
+
+def pipeline_inbox(cfg: PipelineConfig) -> Inbox:
+    return Inbox(Path(cfg.relabel.inbox) if cfg.relabel.inbox else workspace.home() / "inbox" / cfg.name)
+
+
+def pipeline_store(cfg: PipelineConfig) -> VersionedDataset:
+    if cfg.relabel.store:
+        return VersionedDataset(Path(cfg.relabel.store))
+    return VersionedDataset(workspace.home() / "labelled" / cfg.name / relabel_method(cfg).labeller)
+
+
+def relabel_method(cfg: PipelineConfig) -> MethodConfig:
+    method = cfg.relabel_method()
+    if method.labeller == NO_LABELS:
+        raise ValueError(f"relabel.method {method.name!r} has no labeller")
+    return method
+
+
+def labels_basis(cfg: PipelineConfig) -> dict:
+    """What a store's labels depend on; appending under another basis is refused."""
+    labeller = relabel_method(cfg).labeller
+    return {
+        "dataset": cfg.dataset.model_dump(),
+        "experts": cfg.experts.model_dump(),
+        "labeller": labeller,
+        "params": cfg.labeller_params(labeller),
+    }
+
+
+def now_iso() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+# ---------------------------------------------------------------- 1. take the inbox
+
+
+def check_log_file(path: Path, meta: DatasetMeta, require_rewards: bool = False) -> pa.Table:
+    """A waiting file as a contract table that fits the store; `DatasetError` says why not."""
+    table = read_log_file(path)
+    if table.num_rows == 0:
+        raise DatasetError(path, "no transitions")
+    check_schema(table.schema, meta.obs_dim, meta.act_dim, path)
+    env_id = file_env_id(table)
+    if env_id is not None and env_id != meta.env_id:
+        raise DatasetError(path, f"file says env {env_id!r}, the labelled dataset is {meta.env_id!r}")
+    if require_rewards and table.column("reward").null_count:
+        raise DatasetError(path, f"no rewards, but labeller {REWARD_LABELLER!r} needs them")
+    return table
+
+
+def _unreadable(path: Path) -> bool:
+    try:
+        pq.read_metadata(path)
+        return False
+    except (pa.ArrowException, OSError):
+        return True
+
+
+@dataclasses.dataclass
+class Intake:
+    """What `take_inbox` found: file records as plain dicts, so a task can return them."""
+
+    new: list[dict] = dataclasses.field(default_factory=list)  # {path, file, sha256, rows, episodes}
+    duplicates: list[dict] = dataclasses.field(default_factory=list)  # {path, file, sha256}
+    quarantined: list[dict] = dataclasses.field(default_factory=list)  # {file, sha256, reason, path}
+    waiting: list[str] = dataclasses.field(default_factory=list)  # unreadable, but maybe still being written
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Intake":
+        return cls(**data)
+
+
+def take_inbox(inbox: Inbox, store: VersionedDataset, settle_s: float = 30.0, require_rewards: bool = False) -> Intake:
+    """Sort the waiting files into new, duplicates (by content) and quarantined (moved now)."""
+    latest = store.latest_path()
+    if latest is None:
+        raise FileNotFoundError(f"{store.root}: no version 1 yet")
+    meta = read_meta(latest)
+    known = store.ingested_hashes()
+    intake = Intake()
+    for path in inbox.pending():
+        sha = sha256_file(path)
+        record = {"path": str(path), "file": path.name, "sha256": sha}
+        if sha in known:
+            intake.duplicates.append(record)
+            continue
+        try:
+            table = check_log_file(path, meta, require_rewards)
+        except DatasetError as err:
+            if _unreadable(path) and time.time() - path.stat().st_mtime < settle_s:  # maybe still being written
+                intake.waiting.append(str(path))
+                continue
+            moved = inbox.quarantine(path, err.problem, sha)
+            intake.quarantined.append({"file": path.name, "sha256": sha, "reason": err.problem, "path": str(moved)})
+            continue
+        known.add(sha)  # a second copy in the same batch is a duplicate of this one
+        episodes = len(np.unique(table.column("episode_id").to_numpy()))
+        intake.new.append({**record, "rows": table.num_rows, "episodes": episodes})
+    return intake
+
+
+# ---------------------------------------------------------------- 2. stage
+
+
+def stage_logs(files: list[Path], meta: DatasetMeta, first_episode_id: int, out: Path, episodes_per_shard: int = 50) -> Dataset:
+    """The files' episodes as one dataset at `out`, with ids `first_episode_id, +1, ...`
+    in file order, then original id order.
+
+    Columns beyond the contract are dropped.  When every file has rewards they stay
+    in `reward` (labelling then keeps them as `true_reward`); otherwise `reward` is
+    empty and the rewards the files had go to `true_reward` directly.
+    """
+    tables = [check_log_file(Path(f), meta) for f in files]
+    rewarded = [t.column("reward").null_count == 0 for t in tables]
+    keep_rewards = all(rewarded)
+    schema = arrow_schema(meta.obs_dim, meta.act_dim, None if keep_rewards or not any(rewarded) else {"true_reward": pa.float32()})
+    parts, records, next_id = [], [], first_episode_id
+    for file, table in zip(files, tables):
+        ids = table.column("episode_id").to_numpy()
+        source_ids = np.unique(ids)
+        new_ids = pa.array(next_id + np.searchsorted(source_ids, ids), pa.int64())
+        table = table.set_column(table.schema.get_field_index("episode_id"), "episode_id", new_ids)
+        if "true_reward" in schema.names:  # (in place of any the file brought)
+            table = table.drop_columns([c for c in table.column_names if c == "true_reward"])
+            table = table.append_column("true_reward", table.column("reward").cast(pa.float32()))
+        if not keep_rewards:
+            table = table.set_column(table.schema.get_field_index("reward"), "reward", pa.nulls(table.num_rows, pa.float32()))
+        parts.append(table.select(schema.names).replace_schema_metadata(None).cast(schema))
+        records.append({
+            "file": Path(file).name,
+            "sha256": sha256_file(file),
+            "rows": table.num_rows,
+            "episodes": len(source_ids),
+            "episode_ids": [next_id, next_id + len(source_ids) - 1],
+            "source_episode_ids": source_ids.tolist(),
+            "dropped_columns": sorted(set(table.column_names) - set(CONTRACT_COLUMNS) - {"true_reward"}),
+        })
+        next_id += len(source_ids)
+    staged = DatasetMeta(
+        name=f"{meta.name}-inbox",
+        env_id=meta.env_id,
+        obs_dim=meta.obs_dim,
+        act_dim=meta.act_dim,
+        ref_min_score=meta.ref_min_score,
+        ref_max_score=meta.ref_max_score,
+        source={"kind": "inbox", "files": records},
+        created_by=created_by({"stage": "inbox", "files": [r["sha256"] for r in records], "first_episode_id": first_episode_id}),
+    )
+    return write_dataset(out, pa.concat_tables(parts), staged, episodes_per_shard=episodes_per_shard)
+
+
+# ---------------------------------------------------------------- 3-4. label, commit
+
+
+def label_statistics(labelled: Dataset) -> dict:
+    """Numbers worth a glance for the newly labelled episodes (MLflow metrics)."""
+    rewards = labelled.column("reward")
+    returns = labelled.episode_returns()["return"].to_numpy()
+    stats = {
+        "reward_mean": float(rewards.mean()),
+        "reward_std": float(rewards.std()),
+        "reward_min": float(rewards.min()),
+        "reward_max": float(rewards.max()),
+        "episode_return_mean": float(returns.mean()),
+        "episode_return_min": float(returns.min()),
+        "episode_return_max": float(returns.max()),
+    }
+    if "true_reward" in labelled.table.column_names:
+        known = pa.compute.is_valid(labelled.table.column("true_reward")).to_numpy(zero_copy_only=False)
+        if known.any():
+            quality = label_quality(rewards[known], labelled.column("true_reward")[known], labelled.column("episode_id")[known])
+            stats.update({k: quality[k] for k in ("step_correlation", "return_correlation") if quality[k] is not None})
+    return stats
+
+
+def commit_labelled(store: VersionedDataset, labelled: Path, extra: dict | None = None) -> Path:
+    """The next version: the store's latest plus the labelled staged episodes."""
+    dataset = read_dataset(labelled)
+    files = dataset.meta.source["files"]
+    record = {
+        "created_at": now_iso(),
+        "episodes_added": dataset.meta.episodes,
+        "transitions_added": dataset.meta.transitions,
+        "files": [f["sha256"] for f in files],
+        "labels": label_statistics(dataset),
+        "labeller_report": (dataset.meta.labeller or {}).get("report", {}),
+        **(extra or {}),
+    }
+    return store.append(labelled, files, record)
+
+
+def archive_taken(inbox: Inbox, intake: Intake) -> list[Path]:
+    """Move the new and duplicate files of `intake` to the inbox's `_ingested/` folder."""
+    moved = []
+    for record in intake.new + intake.duplicates:
+        path = Path(record["path"])
+        if path.exists():
+            moved.append(inbox.archive(path, record["sha256"]))
+    return moved
+
+
+@dataclasses.dataclass
+class RelabelResult:
+    store: str
+    version: int | None
+    new_version: bool
+    intake: Intake
+    episodes_added: int = 0
+    transitions_added: int = 0
+    labels: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def version_path(self) -> str | None:
+        return None if self.version is None else str(VersionedDataset(Path(self.store)).path(self.version))
+
+    def as_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "version_path": self.version_path}
+
+
+def result_of(store: VersionedDataset, intake: Intake, committed: Path | None) -> RelabelResult:
+    if committed is None:
+        return RelabelResult(str(store.root), store.latest(), False, intake)
+    record = read_meta(committed).extra["versions"][-1]
+    return RelabelResult(
+        str(store.root), record["version"], True, intake, record["episodes_added"], record["transitions_added"], record["labels"]
+    )
+
+
+def relabel_inbox(
+    inbox: Inbox,
+    store: VersionedDataset,
+    experts: Path,
+    method: str,
+    params: dict[str, Any],
+    *,
+    settle_s: float = 30.0,
+    episodes_per_shard: int = 50,
+    lock_timeout_s: float | None = None,
+) -> RelabelResult:
+    """Take the inbox into the next version of `store` (which must have version 1)."""
+    from otpipe.labelling.label import write_labelled
+    from otpipe.labelling.registry import get_labeller
+
+    with store.lock(lock_timeout_s):
+        store.clean_stale()
+        intake = take_inbox(inbox, store, settle_s, require_rewards=method == REWARD_LABELLER)
+        committed = None
+        if intake.new:
+            latest = store.latest_path()
+            # Beside the versions, so that the commit can hard-link the new shards.
+            with tempfile.TemporaryDirectory(dir=store.root, prefix=WORK_PREFIX) as work:
+                staged = stage_logs([Path(r["path"]) for r in intake.new], read_meta(latest), next_episode_id(latest), Path(work) / "staged", episodes_per_shard)
+                labels = get_labeller(method)(staged, read_dataset(experts), params)
+                info = {"method": method, "params": params, "experts": str(experts), "source_dataset": str(staged.path), "report": labels.info}
+                labelled = write_labelled(staged, labels.rewards, Path(work) / "labelled", info)
+                committed = commit_labelled(store, labelled.path)
+        archive_taken(inbox, intake)
+    return result_of(store, intake, committed)
+
+
+def describe(result: RelabelResult) -> str:
+    """One line for logs and the command line."""
+    i = result.intake
+    head = f"version {result.version} (+{result.episodes_added} episodes)" if result.new_version else f"no new version (latest {result.version})"
+    return f"{head}: {len(i.new)} files taken, {len(i.duplicates)} duplicates, {len(i.quarantined)} quarantined, {len(i.waiting)} waiting"
