@@ -8,10 +8,11 @@ per group of episodes, times
   epsilon=0.01)`, `LinearProblem`, `Sinkhorn(max_iterations=100, threshold=1e-9,
   lse_mode=True)` (the threshold is never reached: always 100 iterations), one jit
   call per episode, per-step cost `sum_j P_tj C_tj`;
-* otpipe's labeller: `ot_label([episode], experts, threshold=...)`, whole calls
-  (padding, solve, rewards) with the library's default solver,
+* otpipe's labeller: `ot_label(episodes, experts, threshold=...)` on the whole
+  group, as a label shard is labelled (padding, solve, rewards; the episodes spread
+  over the devices, which `otpipe.devices` makes one per CPU core),
 
-alternately, episode by episode, so that a loaded machine slows both alike.  Compile
+alternately, group by group, so that a loaded machine slows both alike.  Compile
 time is excluded (every shape is run once before it is timed).  Both are scored
 against the converged float64 solution of the same problem (uniform weights 1/T and
 1/T_e), solved by `converged_step_costs`: the max over steps of the relative reward
@@ -22,7 +23,7 @@ episode; hopper-random episodes (tens of steps) against the same expert;
 halfcheetah-random episodes (1000 steps, d = 17) against that dataset's best episode;
 and hopper 1000-step episodes against the 10 best episodes (ten reference solves).
 
-Run `python -m otpipe.bench_label` for the table and a JSON line.
+Run `otpipe bench label` (or `python -m otpipe.bench_label`) for the table and a JSON line.
 """
 
 from __future__ import annotations
@@ -182,53 +183,58 @@ def _timed(fn):
 
 
 def _run_group(episodes, experts, thresholds, repeats, exact_for, reference_iterations, dim, check_every):
-    """Alternate reference and labeller on every episode; score the first `exact_for` in float64."""
+    """Time the group both ways, alternately; score the first `exact_for` episodes in float64.
+
+    The reference runs one jit call per episode and expert; otpipe labels the whole
+    group in one `ot_label` call, as a label shard does (its episodes spread over the
+    devices).  Times are per episode: the median over `repeats` of the group's time
+    divided by its size.
+    """
     import jax
 
     from otpipe.labelling.ot import ot_label
 
     reference = reference_step_cost_fn(reference_iterations)
     ys = [jax.device_put(e) for e in experts]
+    xs = [jax.device_put(e) for e in episodes]
 
-    def run_reference(x):
-        return [np.asarray(jax.block_until_ready(reference(x, y))) for y in ys]
+    def run_reference():
+        return [[np.asarray(jax.block_until_ready(reference(x, y))) for y in ys] for x in xs]
 
-    def run_labeller(episode, threshold):
-        return ot_label([episode], experts, threshold=threshold, check_every=check_every)
+    def run_labeller(threshold):
+        return ot_label(episodes, experts, threshold=threshold, check_every=check_every)
+
+    ref_costs = run_reference()  # compiles every shape
+    results = {thr: run_labeller(thr) for thr in thresholds}
+    ref_times, our_times = [], {thr: [] for thr in thresholds}
+    for _ in range(repeats):
+        ref_times.append(_timed(run_reference)[1] / len(episodes))
+        for thr in thresholds:
+            our_times[thr].append(_timed(lambda: run_labeller(thr))[1] / len(episodes))
 
     rows = []
     for k, episode in enumerate(episodes):
-        x = jax.device_put(episode)
-        ref_costs = run_reference(x)  # compiles this shape
-        results = {thr: run_labeller(episode, thr) for thr in thresholds}
-        ref_times, our_times = [], {thr: [] for thr in thresholds}
-        for _ in range(repeats):
-            ref_times.append(_timed(lambda: run_reference(x))[1])
-            for thr in thresholds:
-                our_times[thr].append(_timed(lambda: run_labeller(episode, thr))[1])
         row = {
             "T": len(episode),
-            "reference_s": float(np.median(ref_times)),
-            "otpipe_s": {thr: float(np.median(t)) for thr, t in our_times.items()},
-            "iterations": {thr: int(r.iterations.max()) for thr, r in results.items()},
-            "converged": {thr: bool(r.all_converged) for thr, r in results.items()},
+            "iterations": {thr: int(r.iterations[k].max()) for thr, r in results.items()},
+            "converged": {thr: bool(r.converged[k].all()) for thr, r in results.items()},
         }
         if k < exact_for:
             exact = [converged_step_costs(episode, e) for e in experts]
             exact_rewards = [otr_rewards(c, dim) for c, _ in exact]
             best = int(np.argmax([r.sum() for r in exact_rewards]))  # the expert OTR keeps
-            ref_rewards = [otr_rewards(c, dim) for c in ref_costs]
+            ref_rewards = [otr_rewards(c, dim) for c in ref_costs[k]]
             ref_best = int(np.argmax([r.sum() for r in ref_rewards]))
             row["exact_converged"] = all(info["converged"] for _, info in exact)
             row["reference_error"] = max_relative_error(ref_rewards[ref_best], exact_rewards[best])
-            row["otpipe_error"] = {thr: max_relative_error(r.rewards[0], exact_rewards[best]) for thr, r in results.items()}
+            row["otpipe_error"] = {thr: max_relative_error(r.rewards[k], exact_rewards[best]) for thr, r in results.items()}
         rows.append(row)
 
     def stat(key, thr=None, reduce=np.mean, rows=rows):
         values = [r[key] if thr is None else r[key][thr] for r in rows if key in r]
         return float(reduce(values)) if values else None
 
-    reference_ms = 1e3 * stat("reference_s")
+    reference_ms = 1e3 * float(np.median(ref_times))
     summary = {
         "episodes": len(rows),
         "experts": len(experts),
@@ -240,7 +246,7 @@ def _run_group(episodes, experts, thresholds, repeats, exact_for, reference_iter
         "otpipe": {},
     }
     for thr in thresholds:
-        ms = 1e3 * stat("otpipe_s", thr)
+        ms = 1e3 * float(np.median(our_times[thr]))
         summary["otpipe"][f"{thr:g}"] = {
             "ms": ms,
             "ratio": reference_ms / ms,
@@ -262,10 +268,10 @@ def label_bench(
     hopper_transitions: int = 15_000,
     random_transitions: int = 3_000,
     cheetah_transitions: int = 4_000,
-    long_episodes: int = 3,
+    long_episodes: int = 4,
     shorter_episodes: int = 2,
     short_episodes: int = 6,
-    ten_expert_episodes: int = 1,
+    ten_expert_episodes: int = 2,
     exact_episodes: int = 2,
     repeats: int = 3,
     reference_iterations: int = 100,
@@ -336,6 +342,7 @@ def label_bench(
         "load_average": {"before": load_before[0], "after": os.getloadavg()[0]},
         "cpu_count": os.cpu_count(),
         "backend": jax.default_backend(),
+        "devices": jax.device_count(),
         "jax": jax.__version__,
         "data_s": data_s,
         "wall_s": time.perf_counter() - started,
@@ -379,7 +386,7 @@ def format_label_bench(result: dict) -> str:
             )
     lines.append(
         f"peak RSS {result['peak_rss_mb']:.0f} MB; load average {result['load_average']['before']:.2f} -> "
-        f"{result['load_average']['after']:.2f} on {result['cpu_count']} CPUs ({result['backend']}); "
+        f"{result['load_average']['after']:.2f} on {result['cpu_count']} CPUs ({result['backend']}, {result['devices']} devices); "
         f"data {result['data_s']:.0f} s, total {result['wall_s']:.0f} s"
     )
     return "\n".join(lines)
@@ -393,9 +400,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
     parser.add_argument("--thresholds", default="1e-4", help="comma-separated marginal-error thresholds")
     parser.add_argument("--check-every", type=int, default=None)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--long-episodes", type=int, default=3)
+    parser.add_argument("--long-episodes", type=int, default=4)
     parser.add_argument("--exact-episodes", type=int, default=2)
-    parser.add_argument("--ten-expert-episodes", type=int, default=1)
+    parser.add_argument("--ten-expert-episodes", type=int, default=2)
     args = parser.parse_args(argv)
     result = label_bench(
         args.workdir,
@@ -412,4 +419,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
+    from otpipe.devices import use_cpu_cores_as_devices
+
+    use_cpu_cores_as_devices()
     main()

@@ -421,7 +421,7 @@ def bench_iql(updates: int = typer.Option(500), repeats: int = typer.Option(3)) 
 def bench_label(
     thresholds: str = typer.Option("1e-4,1e-5", help="comma-separated marginal-error thresholds of otpipe's solver"),
     repeats: int = typer.Option(3, help="timed calls per episode (median)"),
-    long_episodes: int = typer.Option(3, help="1000-step episodes per group"),
+    long_episodes: int = typer.Option(4, help="1000-step episodes per group"),
     workdir: Optional[Path] = typer.Option(None, help="keep the generated datasets here (reused by a later run)"),
 ) -> None:
     """OT labelling: the reference formulation (ott-jax, 100 iterations) vs otpipe, time and
@@ -429,7 +429,7 @@ def bench_label(
     from otpipe.bench_label import format_label_bench, label_bench
 
     result = label_bench(workdir, thresholds=[float(t) for t in thresholds.split(",")], repeats=repeats, long_episodes=long_episodes)
-    Console().print(format_label_bench(result))
+    typer.echo(format_label_bench(result))
     sys.stdout.write(json.dumps(result) + "\n")
 
 
@@ -437,10 +437,13 @@ def bench_label(
 def bench_all() -> None:
     """Every benchmark, one after the other."""
     bench_iql(updates=500, repeats=3)
-    bench_label(thresholds="1e-4,1e-5", repeats=3, long_episodes=3, workdir=None)
+    bench_label(thresholds="1e-4,1e-5", repeats=3, long_episodes=4, workdir=None)
 
 
 def main() -> None:  # pragma: no cover
+    from otpipe.devices import use_cpu_cores_as_devices
+
+    use_cpu_cores_as_devices()  # before anything imports JAX
     app()
 
 

@@ -37,7 +37,8 @@ def test_dask_local_cluster_labels_equal_local_labels(prefect_harness, make_data
     shutil.rmtree(isolated_home / "artifacts" / "label_shard")
     local = label_shards.with_options(task_runner=task_runner(RunnerConfig()))(dataset, experts, "ot", PARAMS)
     assert len(local) == 3 and sorted(local) == sorted(on_dask)
-    np.testing.assert_array_equal(labels_of(local), dask_labels)
+    # Equal up to float32 rounding (a process with more host devices may sum in another order).
+    np.testing.assert_allclose(labels_of(local), dask_labels, rtol=1e-6)
     assert dask_labels.shape == (152,) and np.all(dask_labels > 0)
 
 

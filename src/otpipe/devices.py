@@ -1,0 +1,36 @@
+"""Every CPU core as a JAX device, so that `shard_map` spreads label solves over the cores.
+
+XLA runs one Sinkhorn solve (a chain of matrix-vector products) on about one core; on
+a CPU-only machine JAX shows a single device, so the episodes of a labelling call would
+queue on it.  `--xla_force_host_platform_device_count=N` makes the host N devices, and
+the labeller's `shard_map` (`labelling.ot._solve_bucket`) runs one episode per core.
+Single-device work (training, evaluation) is unaffected: it runs on device 0.
+
+The flag only counts before JAX starts, so entry points (the `otpipe` command, the
+Prefect tasks package, the label benchmark) call `use_cpu_cores_as_devices()` first;
+an `XLA_FLAGS` that already sets the count wins.  Accelerators are not affected: the
+flag is about the host platform only.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+FLAG = "--xla_force_host_platform_device_count"
+
+
+def cpu_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def use_cpu_cores_as_devices() -> bool:
+    """Set the host device count to the usable cores; False when too late or already set."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "jax" in sys.modules or FLAG in flags or cpu_cores() < 2:
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={cpu_cores()}".strip()
+    return True
