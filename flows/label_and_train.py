@@ -73,6 +73,17 @@ def label_step(dataset: Path, experts: Path, method: MethodConfig, cfg: Pipeline
     return Path(run_cached(merge_labels, dataset=dataset, labels=labels, experts=experts, method=method.labeller, params=params))
 
 
+def train_step(tracker: Tracker, parent: str, method: MethodConfig, labelled: Path, experts: Path, cfg: PipelineConfig, start: float, report_dir: Path) -> dict:
+    """Train and evaluate `method`'s learner for every seed; record it as a nested MLflow run."""
+    train_on, reads_experts = training_data(method.learner, labelled, experts)
+    runs = []
+    for seed in cfg.seeds:
+        run_dir = Path(run_cached(train_policy, dataset=train_on, experts=reads_experts, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
+        eval_file = Path(run_cached(evaluate_policy, run=run_dir, episodes=cfg.evaluation.episodes, seed=cfg.evaluation.seed + seed))
+        runs.append((seed, run_dir, eval_file))
+    return record_method(tracker, f"otpipe/{cfg.name}", parent, method, labelled, runs, cfg, time.time() - start, report_dir)
+
+
 @flow(name="label-and-train", log_prints=True)
 def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None) -> dict:
     """Run every (labeller, learner) pair of the pipeline config on one dataset and its experts."""
@@ -93,13 +104,7 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
         for method in cfg.methods:
             start = time.time()
             labelled = label_step(dataset, experts, method, cfg) if method.labeller != NO_LABELS else dataset
-            train_on, reads_experts = training_data(method.learner, labelled, experts)
-            runs = []
-            for seed in cfg.seeds:
-                run_dir = Path(run_cached(train_policy, dataset=train_on, experts=reads_experts, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
-                eval_file = Path(run_cached(evaluate_policy, run=run_dir, episodes=cfg.evaluation.episodes, seed=cfg.evaluation.seed + seed))
-                runs.append((seed, run_dir, eval_file))
-            results.append(record_method(tracker, experiment, parent, method, labelled, runs, cfg, time.time() - start, report_dir))
+            results.append(train_step(tracker, parent, method, labelled, experts, cfg, start, report_dir))
         table = markdown_table(results)
         (report_dir / "results.md").write_text(table)
         (report_dir / "results.json").write_text(json.dumps(results, indent=2))

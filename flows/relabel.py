@@ -32,12 +32,11 @@ from otpipe.data.versions import next_episode_id
 from otpipe.events import INBOX_RESOURCE, LOGS_ARRIVED
 from otpipe.relabel import REWARD_LABELLER, Intake, describe, labels_basis, pipeline_inbox, pipeline_store, relabel_method, result_of
 from otpipe.tracking import Tracker
-from flows.label_and_train import DEFAULT_CONFIG, dataset_step, flow_run_tags, label_step, resolve_config
+from flows.label_and_train import DEFAULT_CONFIG, dataset_step, flow_run_tags, label_step, resolve_config, train_step
 from tasks.caching import run_cached
 from tasks.data import select_experts_task
-from tasks.record import record_method, record_relabel
+from tasks.record import record_relabel
 from tasks.relabel import archive_inbox, commit_version, create_first_version, stage_logs_task, take_inbox_task
-from tasks.train import evaluate_policy, train_policy
 
 DEFAULT_CRON = "0 * * * *"
 LOCK_TIMEOUT_S = 3600.0  # a run waits this long for another one on the same store
@@ -83,14 +82,8 @@ def relabel(config: str = DEFAULT_CONFIG, overrides: dict | None = None, retrain
         print(describe(result))
         record_relabel(tracker, parent, result)
         if retrain and committed is not None:
-            start = time.time()
-            runs = []
-            for seed in cfg.seeds:
-                run_dir = Path(run_cached(train_policy, dataset=committed, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
-                eval_file = Path(run_cached(evaluate_policy, run=run_dir, episodes=cfg.evaluation.episodes, seed=cfg.evaluation.seed + seed))
-                runs.append((seed, run_dir, eval_file))
             report_dir = workspace.subdir("reports", cfg.name, f"relabel-v{result.version:04d}")
-            record_method(tracker, experiment, parent, method, committed, runs, cfg, time.time() - start, report_dir)
+            train_step(tracker, parent, method, committed, experts, cfg, time.time(), report_dir)
         tracker.end_run(parent)
         return {**result.as_dict(), "mlflow_run_id": parent}
     except BaseException:
