@@ -7,7 +7,6 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy.special import logsumexp
 
 from otpipe.data.schema import Dataset, DatasetMeta, make_table
 from otpipe.labelling.ot import (
@@ -21,48 +20,12 @@ from otpipe.labelling.ot import (
     ot_rewards,
 )
 from otpipe.labelling.sinkhorn import Sinkhorn
-
-D = 5  # atom dimension of most tests: one dimension keeps the number of jit compilations small
-
-
-def walk(T, d=D, seed=0, scale=0.1, offset=None):
-    """A trajectory-like cloud: a random walk around a random (or given) point."""
-    rng = np.random.default_rng(seed)
-    start = rng.normal(size=d) if offset is None else np.asarray(offset, np.float64)
-    return (np.cumsum(rng.normal(size=(T, d)), 0) * scale + start).astype(np.float32)
-
-
-def gaussian(T, d=D, seed=0):
-    """An unstructured cloud: far slower for Sinkhorn at epsilon 0.01 than a trajectory."""
-    return np.random.default_rng(seed).normal(size=(T, d)).astype(np.float32)
-
-
-# --------------------------------------------------------------- float64 reference
-
-
-def reference_cost(x, y, cost):
-    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    if cost == "cosine":
-        norms = np.linalg.norm(x, axis=1)[:, None] * np.linalg.norm(y, axis=1)[None, :]
-        return 1.0 - x @ y.T / (norms + 1e-8)
-    sq = ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1)
-    return sq if cost == "sqeuclidean" else np.sqrt(sq)
-
+from tests.labelling.references import D, gaussian, reference_cost, reference_plan, walk
 
 def reference_step_cost(x, y, cost="cosine", eps=0.01, iterations=None, tol=1e-12):
-    """c_t = sum_j P_tj C_tj with P from log-domain Sinkhorn (f = g = 0, g then f) in float64."""
+    """c_t = sum_j P_tj C_tj with P from float64 log-domain Sinkhorn (f = g = 0, g then f)."""
     C = reference_cost(x, y, cost)
-    n, m = C.shape
-    f, g = np.zeros(n), np.zeros(m)
-    for it in range(iterations or 100_000):
-        g = -eps * np.log(m) - eps * logsumexp((f[:, None] - C) / eps, axis=0)
-        f = -eps * np.log(n) - eps * logsumexp((g[None, :] - C) / eps, axis=1)
-        if iterations is None and it % 10 == 9:
-            if np.abs(np.exp(logsumexp((f[:, None] + g[None, :] - C) / eps, axis=0)) - 1 / m).sum() < tol:
-                break
-    else:
-        assert iterations is not None, "the float64 reference did not converge"
-    return (np.exp((f[:, None] + g[None, :] - C) / eps) * C).sum(1)
+    return (reference_plan(C, eps, tol, iterations) * C).sum(1)
 
 
 def reference_rewards(episode, experts, cost="cosine", alpha=5.0, beta=5.0, squashing="exp", iterations=None):

@@ -8,35 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.special import logsumexp
 
 from otpipe.labelling.costs import COSTS, cosine, euclidean, get_cost, sqeuclidean
 from otpipe.labelling.sinkhorn import DEFAULT_THRESHOLD, Sinkhorn, transport_plan
+from tests.labelling.references import reference_plan, walk
 
 EPS = 0.01
-
-
-def walk(T, d, seed, scale=0.1, offset=None):
-    rng = np.random.default_rng(seed)
-    start = rng.normal(size=d) if offset is None else offset
-    return (np.cumsum(rng.normal(size=(T, d)), 0) * scale + start).astype(np.float32)
-
-
-def reference_plan(C, eps=EPS, tol=1e-12, iterations=None):
-    """Float64 log-domain Sinkhorn from f = g = 0 (g first, then f), to `tol` or a fixed count."""
-    C = np.asarray(C, np.float64)
-    n, m = C.shape
-    f, g = np.zeros(n), np.zeros(m)
-    for it in range(iterations or 50_000):
-        g = -eps * np.log(m) - eps * logsumexp((f[:, None] - C) / eps, axis=0)
-        f = -eps * np.log(n) - eps * logsumexp((g[None, :] - C) / eps, axis=1)
-        if iterations is None and it % 10 == 9:
-            col = np.exp(logsumexp((f[:, None] + g[None, :] - C) / eps, axis=0))
-            if np.abs(col - 1 / m).sum() < tol:
-                break
-    else:
-        assert iterations is not None, "the float64 reference did not converge"
-    return np.exp((f[:, None] + g[None, :] - C) / eps)
 
 
 @functools.cache
