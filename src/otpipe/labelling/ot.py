@@ -46,7 +46,7 @@ from otpipe.labelling.sinkhorn import DEFAULT_THRESHOLD, Sinkhorn, SinkhornOutpu
 
 ATOM_KINDS = ("obs", "obs+action", "obs+next_obs")
 ALGORITHMS = ("auto", "anderson", "sinkhorn")
-MAX_BATCH_ELEMENTS = 1 << 26  # cost-matrix entries per vmapped call (256 MB of float32)
+MAX_BATCH_ELEMENTS = 1 << 26  # cost-matrix entries per vmapped group (256 MB of float32)
 
 
 class OTConvergenceWarning(RuntimeWarning):
@@ -84,11 +84,12 @@ class OTConfig:
       threshold, "sinkhorn" for a fixed budget (`threshold=None`), whose point is to
       reproduce the reference's 100 plain iterations.
     pad_multiple: bucket granularity for padding (see `bucket_length`).
-    batch_size: most episodes of one bucket solved together in one vmapped call;
-      `None` picks 1 on CPU (XLA already spreads one problem over the cores, and a
+    batch_size: episodes a device solves together as one vmapped group (the groups
+      of a call run one after another on each device); `None` picks 1 on CPU (a
       vmapped loop runs until its slowest member converges: 8 at once measured 2x
-      slower per episode here) and 16 on accelerators.  Capped so that one batch's
-      cost matrices hold at most `MAX_BATCH_ELEMENTS` numbers.
+      slower per episode here; the cores are used by making each one a device,
+      `otpipe.devices`) and 16 on accelerators.  Capped so that one group's cost
+      matrices hold at most `MAX_BATCH_ELEMENTS` numbers.
     """
 
     epsilon: float = 0.01
