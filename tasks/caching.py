@@ -87,10 +87,22 @@ def artifact_dir(fn: Callable, parameters: dict[str, Any]) -> Path:
     return workspace.home() / "artifacts" / fn.__name__ / input_digest(fn, parameters)
 
 
+def remember_sources(*tasks) -> None:
+    """Take the tasks' source digests now, at import: a long run must not read a source
+    file edited since it started (the line numbers no longer match, and the code that
+    runs is the imported one).  Each tasks module calls it for its cached tasks."""
+    for task in tasks:
+        source_digest(getattr(task, "fn", task))
+
+
 def content_cache_key(context, parameters: dict[str, Any]) -> str:
     """Prefect `cache_key_fn` for tasks whose output lives in `artifact_dir`."""
     fn = context.task.fn
     return f"{fn.__name__}-{input_digest(fn, parameters)}"
+
+
+# The options of every task whose output lives in `artifact_dir`: `@task(name=..., **CACHED)`.
+CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serializer="json")
 
 
 def submit_cached(task, **parameters):

@@ -9,9 +9,7 @@ from prefect import task
 from otpipe.data.experts import ExpertSpec, select_experts
 from otpipe.data.generate import make_dataset
 from otpipe.data.schema import read_dataset, write_dataset
-from tasks.caching import artifact_dir, content_cache_key
-
-CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serializer="json")
+from tasks.caching import CACHED, artifact_dir, remember_sources
 
 
 @task(name="prepare-dataset", **CACHED)
@@ -40,3 +38,6 @@ def select_experts_task(dataset: Path, top_k: int | None, demo: Path | None, ran
         experts = select_experts(read_dataset(dataset), ExpertSpec(top_k=top_k, demo_path=demo, rank_by=rank_by))
         write_dataset(out, experts.table, experts.meta)
     return str(out)
+
+
+remember_sources(prepare_dataset, reshard_dataset, select_experts_task)

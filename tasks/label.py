@@ -14,9 +14,7 @@ from otpipe.data.schema import read_dataset, read_shard
 from otpipe.io import atomic_path
 from otpipe.labelling.label import merge_reports, write_labelled
 from otpipe.labelling.registry import get_labeller
-from tasks.caching import artifact_dir, content_cache_key
-
-CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serializer="json")
+from tasks.caching import CACHED, artifact_dir, remember_sources
 
 
 @task(name="label-shard", **CACHED)
@@ -57,3 +55,6 @@ def merge_labels(dataset: Path, labels: list[Path], experts: Path, method: str, 
     info = {"method": method, "params": params, "experts": str(experts), "source_dataset": str(dataset), "report": merge_reports(reports)}
     write_labelled(source, parts.column("reward").to_numpy(), out, info)
     return str(out)
+
+
+remember_sources(label_shard, merge_labels)

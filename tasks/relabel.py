@@ -17,9 +17,7 @@ from otpipe.data.inbox import Inbox
 from otpipe.data.schema import read_meta
 from otpipe.data.versions import VersionedDataset
 from otpipe.relabel import Intake, archive_taken, commit_labelled, now_iso, stage_logs, take_inbox
-from tasks.caching import artifact_dir, content_cache_key
-
-CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serializer="json")
+from tasks.caching import CACHED, artifact_dir, remember_sources
 
 
 @task(name="take-inbox", cache_policy=NO_CACHE)
@@ -53,3 +51,6 @@ def commit_version(store: str, labelled: Path, extra: dict) -> str:
 @task(name="archive-inbox", cache_policy=NO_CACHE)
 def archive_inbox(inbox: str, intake: dict) -> list[str]:
     return [str(p) for p in archive_taken(Inbox(Path(inbox)), Intake.from_dict(intake))]
+
+
+remember_sources(stage_logs_task)

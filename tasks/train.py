@@ -9,9 +9,7 @@ from prefect import task
 
 from otpipe.agents.train import evaluate_run, train
 from otpipe.io import write_text_atomic
-from tasks.caching import artifact_dir, content_cache_key
-
-CACHED = dict(cache_key_fn=content_cache_key, persist_result=True, result_serializer="json")
+from tasks.caching import CACHED, artifact_dir, remember_sources
 
 
 @task(name="train-policy", **CACHED)
@@ -33,3 +31,6 @@ def evaluate_policy(run: Path, episodes: int, seed: int) -> str:
         result = evaluate_run(run, episodes=episodes, seed=seed)
         write_text_atomic(out / "evaluation.json", json.dumps(result.as_dict(), indent=2))
     return str(out / "evaluation.json")
+
+
+remember_sources(train_policy, evaluate_policy)

@@ -226,3 +226,18 @@ def test_merge_reports_adds_counts_concatenates_lists_and_takes_maxima():
     assert first["not_converged_episodes"] == [1] and first["chosen_expert_counts"] == [1, 2]  # inputs untouched
     assert merge_reports([]) == {}
     assert merge_reports([first]) == first
+
+
+def test_source_digest_is_the_imported_code_even_after_the_file_changes(tmp_path, monkeypatch):
+    """A long run whose task files are edited meanwhile keeps its cache keys (and does not crash)."""
+    import importlib
+
+    (tmp_path / "edited_tasks.py").write_text("def step(x):\n    return x + 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("edited_tasks")
+    caching.remember_sources(module.step)
+    before = input_digest(module.step, {"x": 1})
+    (tmp_path / "edited_tasks.py").write_text("# a line more\n\ndef step(x):\n    return x + 2\n")
+    assert input_digest(module.step, {"x": 1}) == before
+    # The shipped tasks took theirs at import.
+    assert all(hasattr(t.fn, "__otpipe_source_digest__") for t in (label_shard, merge_labels, train_policy, evaluate_policy, prepare_dataset))
