@@ -1,5 +1,5 @@
-"""Prefect events glue: announcing new logs.  The one library module that reaches
-Prefect, and only inside its functions, the way `tracking` is the one for MLflow.
+"""Announcing new logs to a Prefect server: the event `otpipe.logs.arrived`, sent
+over the server's REST API (no Prefect import in the library).
 
 `otpipe logs push` and `otpipe logs watch` emit `otpipe.logs.arrived` about the
 pipeline's inbox; the trigger of the `relabel/on-new-logs` deployment matches it and
@@ -8,11 +8,12 @@ runs the relabel flow with the config file the event names.
 
 from __future__ import annotations
 
+import datetime
+import json
 import os
 import urllib.error
 import urllib.request
-
-from otpipe import workspace
+import uuid
 
 DEFAULT_API_URL = "http://127.0.0.1:4200/api"  # what `make serve` uses without $PREFECT_API_URL
 LOGS_ARRIVED = "otpipe.logs.arrived"
@@ -40,24 +41,28 @@ def api_url() -> str:
 def emit_logs_arrived(pipeline: str, config: str, files: list[str]) -> str:
     """Announce `files` in `pipeline`'s inbox; returns what happened, in words.
 
-    Only to a server that answers: otherwise Prefect would start a temporary one of
-    its own, on which no deployment listens.  The files then wait for the next
-    scheduled run.
+    Only to a server that answers (the files otherwise wait for the next scheduled
+    run).  The event goes to the server's REST endpoint `POST /events`, the one
+    Prefect's own clients use, so the library does not import Prefect.
     """
     url = api_url()
     if not server_answers(url):
         return f"not announced: no Prefect server answers at {url} (the files wait for the next scheduled relabel run)"
-    os.environ["PREFECT_API_URL"] = url  # before Prefect reads its settings
-    workspace.prefect_defaults()
-    from prefect.events import emit_event
-    from prefect.events.worker import EventsWorker
-
-    event = emit_event(
-        event=LOGS_ARRIVED,
-        resource=inbox_resource(pipeline),
-        payload={"pipeline": pipeline, "config": config, "files": files},
+    event = {
+        "id": str(uuid.uuid4()),
+        "occurred": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+        "event": LOGS_ARRIVED,
+        "resource": inbox_resource(pipeline),
+        "related": [],
+        "payload": {"pipeline": pipeline, "config": config, "files": files},
+    }
+    request = urllib.request.Request(
+        f"{url.rstrip('/')}/events", data=json.dumps([event]).encode(), headers={"Content-Type": "application/json"}, method="POST"
     )
-    EventsWorker.drain_all(timeout=30)  # sent by a background worker: wait before the process exits
-    if event is None:
-        return "not announced: Prefect did not emit the event (see its log)"
-    return f"announced {LOGS_ARRIVED} (event {event.id}) to {url}"
+    try:
+        with urllib.request.urlopen(request, timeout=30) as response:
+            if response.status >= 300:
+                return f"not announced: {url} answered {response.status}"
+    except (urllib.error.URLError, OSError) as err:
+        return f"not announced: {url}: {err}"
+    return f"announced {LOGS_ARRIVED} (event {event['id']}) to {url}"
