@@ -31,7 +31,8 @@ import pyarrow.parquet as pq
 
 from otpipe import workspace
 from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig
-from otpipe.data.inbox import Inbox, sha256_file
+from otpipe.data.inbox import Inbox
+from otpipe.io import file_sha256
 from otpipe.data.logs import CONTRACT_COLUMNS, file_env_id, read_log_file
 from otpipe.data.schema import Dataset, DatasetError, DatasetMeta, arrow_schema, check_schema, created_by, read_dataset, read_meta, write_dataset
 from otpipe.data.versions import WORK_PREFIX, VersionedDataset, next_episode_id
@@ -123,7 +124,7 @@ def take_inbox(inbox: Inbox, store: VersionedDataset, settle_s: float = 30.0, re
     known = store.ingested_hashes()
     intake = Intake()
     for path in inbox.pending():
-        sha = sha256_file(path)
+        sha = file_sha256(path)
         record = {"path": str(path), "file": path.name, "sha256": sha}
         if sha in known:
             intake.duplicates.append(record)
@@ -172,7 +173,7 @@ def stage_logs(files: list[Path], meta: DatasetMeta, first_episode_id: int, out:
         parts.append(table.select(schema.names).replace_schema_metadata(None).cast(schema))
         records.append({
             "file": Path(file).name,
-            "sha256": sha256_file(file),
+            "sha256": file_sha256(file),
             "rows": table.num_rows,
             "episodes": len(source_ids),
             "episode_ids": [next_id, next_id + len(source_ids) - 1],

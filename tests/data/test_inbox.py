@@ -9,7 +9,8 @@ import os
 import pytest
 
 from otpipe.data import inbox as inbox_module
-from otpipe.data.inbox import Inbox, InboxWatcher, sha256_file
+from otpipe.data.inbox import Inbox, InboxWatcher
+from otpipe.io import file_sha256
 
 
 def _sha(content: bytes) -> str:
@@ -25,7 +26,7 @@ def test_push_lands_whole_files_once(tmp_path):
     assert inbox.push([tmp_path / "a.parquet"]) == [inbox.root / "a.parquet"]
     assert inbox.push([tmp_path / "a.parquet"]) == [inbox.root / "a.parquet"]  # same content: not copied again
     renamed = inbox.push([tmp_path / "other" / "a.parquet"])  # same name, other content
-    sha = sha256_file(tmp_path / "other" / "a.parquet")
+    sha = file_sha256(tmp_path / "other" / "a.parquet")
     assert renamed == [inbox.root / f"a-{sha[:8]}.parquet"] and renamed[0].read_bytes() == b"second"
     assert sorted(p.name for p in inbox.root.iterdir()) == sorted(["a.parquet", f"a-{sha[:8]}.parquet"])  # no temporary files
 
@@ -76,7 +77,7 @@ def test_quarantine_moves_the_file_next_to_its_reason(tmp_path):
         assert open(record["path"], "rb").read() == record["reason"].split()[-1].encode()
         assert len(record["sha256"]) == 64 and record["file"] == "bad.parquet"
     reason = json.loads((inbox.quarantine_dir / "bad.parquet.reason.json").read_text())
-    assert reason["reason"] == "broken one" and reason["sha256"] == sha256_file(inbox.quarantine_dir / "bad.parquet")
+    assert reason["reason"] == "broken one" and reason["sha256"] == file_sha256(inbox.quarantine_dir / "bad.parquet")
 
 
 def test_archive_moves_taken_files_out_of_the_waiting_set(tmp_path):

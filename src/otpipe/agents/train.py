@@ -21,7 +21,6 @@ ranked by its true returns (10% BC), or the unlabeled dataset plus `experts_dir`
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import time
 from collections.abc import Callable, Mapping
@@ -36,7 +35,7 @@ from otpipe.agents.loop import Learner, default_fused, latest_checkpoint, train_
 from otpipe.agents.policy import POLICY_KINDS, NumpyPolicy
 from otpipe.data.schema import META_FILE, read_dataset
 from otpipe.evaluation import EvalResult, evaluate
-from otpipe.io import write_text_atomic
+from otpipe.io import file_sha256, write_text_atomic
 
 LEARNERS: dict[str, type[Learner]] = {
     "iql": iql.IQL,
@@ -99,10 +98,6 @@ def training_data(algo: str, dataset: Path, experts: Path) -> tuple[Path, Path |
     pipeline's (labelled or source) dataset and its expert demos."""
     cls = learner_class(algo)
     return (experts if cls.trains_on_experts else dataset), (experts if cls.needs_experts else None)
-
-
-def file_sha256(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _dataset_record(dataset) -> dict:

@@ -27,7 +27,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from otpipe.data.download import fetch, file_sha256, normalize_sha256
+from otpipe.data.download import fetch, normalize_sha256
+from otpipe.io import file_sha256
 from otpipe.data.episodes import episode_ends, ids_and_steps
 from otpipe.data.schema import Dataset, DatasetError, DatasetMeta, created_by, make_table, write_dataset
 from otpipe.envs import ENVS, EnvInfo, env_info

@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from otpipe import __version__
+from otpipe.io import file_sha256
 from otpipe.workspace import downloads_dir
 
 try:  # POSIX: serialise processes that fetch the same file into the same cache
@@ -49,14 +50,6 @@ class Downloaded:
     sha256: str
     size: int
     reused: bool
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(HASH_CHUNK):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def normalize_sha256(sha256: str | None) -> str | None:

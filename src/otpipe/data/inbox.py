@@ -16,23 +16,17 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import hashlib
 import json
 import os
 import shutil
 from collections.abc import Iterable
 from pathlib import Path
 
-from otpipe.io import atomic_path, write_text_atomic
+from otpipe.io import atomic_path, file_sha256, write_text_atomic
 
 INGESTED_DIR = "_ingested"
 QUARANTINE_DIR = "_quarantine"
 REASON_SUFFIX = ".reason.json"
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def _free_name(folder: Path, name: str, sha256: str) -> Path:
@@ -84,10 +78,10 @@ class Inbox:
         self.root.mkdir(parents=True, exist_ok=True)
         landed = []
         for source in sources:
-            sha = sha256_file(source)
+            sha = file_sha256(source)
             name = source.name.lstrip("._") or f"{sha[:16]}.parquet"
             waiting = self.root / name
-            if waiting.is_file() and sha256_file(waiting) == sha:
+            if waiting.is_file() and file_sha256(waiting) == sha:
                 landed.append(waiting)
                 continue
             target = _free_name(self.root, name, sha)
@@ -99,7 +93,7 @@ class Inbox:
     def quarantine(self, file: Path, reason: str, sha256: str | None = None) -> Path:
         """Move a refused file out of the way, its reason written first (so a crash
         in between leaves the file waiting, to be refused again)."""
-        sha256 = sha256 or sha256_file(file)
+        sha256 = sha256 or file_sha256(file)
         self.quarantine_dir.mkdir(parents=True, exist_ok=True)
         target = _free_name(self.quarantine_dir, file.name, sha256)
         record = {
@@ -115,7 +109,7 @@ class Inbox:
     def archive(self, file: Path, sha256: str | None = None) -> Path:
         """Move a file whose episodes are in the labelled dataset out of the waiting set."""
         self.ingested_dir.mkdir(parents=True, exist_ok=True)
-        target = _free_name(self.ingested_dir, file.name, sha256 or sha256_file(file))
+        target = _free_name(self.ingested_dir, file.name, sha256 or file_sha256(file))
         os.replace(file, target)
         return target
 

@@ -393,17 +393,23 @@ def _solve_all(episodes, experts, config: OTConfig, cost_fn: CostFn, solver):
     step_costs: list[list[np.ndarray | None]] = [[None] * len(experts) for _ in episodes]
     devices = len(jax.local_devices())
     batch_size = config.batch_size or (1 if jax.default_backend() == "cpu" else 16)
+    episode_buckets = _buckets(episodes, config.pad_multiple)
+
+    @functools.cache
+    def placed(n: int, size: int):
+        """Bucket n's episodes padded to `size` calls' worth, split over the devices (once per
+        shape, whichever expert bucket asks).  Filler repeats the first member, so a vmapped
+        group converges as fast as without it; shard_map takes its inputs as they lie."""
+        members = episode_buckets[n]
+        rows = np.concatenate([members, np.full(size - len(members), members[0])])
+        xs, ws = _stack_padded([episodes[i] for i in rows], n)
+        return jax.device_put((xs, ws, np.arange(size) < len(members)), _split_over_devices())
+
     for m, expert_ids in _buckets(experts, config.pad_multiple).items():
         ys, bs = _stack_padded([experts[e] for e in expert_ids], m)
-        for n, members in _buckets(episodes, config.pad_multiple).items():
+        for n, members in episode_buckets.items():
             batch = max(1, min(batch_size, MAX_BATCH_ELEMENTS // (n * m), 1 << (len(members) - 1).bit_length()))
-            size = _call_size(len(members), batch, devices)
-            # Filler repeats the first member, so a vmapped group converges as fast as without it.
-            rows = np.concatenate([members, np.full(size - len(members), members[0])])
-            xs, ws = _stack_padded([episodes[i] for i in rows], n)
-            valid = np.arange(size) < len(members)
-            # Placed split over the devices already: shard_map takes its inputs as they lie.
-            xs, ws, valid = jax.device_put((xs, ws, valid), _split_over_devices())
+            xs, ws, valid = placed(n, _call_size(len(members), batch, devices))
             outs = _solve_bucket(xs, ws, valid, ys, bs, config.epsilon, cost_fn=cost_fn, solver=solver, batch=batch)
             costs, its, errs, convs = jax.device_get(outs)
             for row, i in enumerate(members):
