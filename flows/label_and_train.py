@@ -18,9 +18,10 @@ from prefect import flow
 from otpipe import workspace
 from otpipe.agents.train import check_labeller, training_data
 from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig, load_config
+from otpipe.data.info import behaviour_score
 from otpipe.data.schema import read_meta, shard_paths
 from otpipe.labelling.registry import labels_per_shard
-from otpipe.report import markdown_table
+from otpipe.report import markdown_table, plot_scores
 from otpipe.tracking import Tracker
 from tasks.caching import run_cached, submit_cached
 from tasks.record import record_method
@@ -98,21 +99,25 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
         t0 = time.time()
         dataset = dataset_step(cfg)
         experts = Path(run_cached(select_experts_task, dataset=dataset, top_k=None if cfg.experts.demo else cfg.experts.top_k, demo=Path(cfg.experts.demo) if cfg.experts.demo else None, rank_by=cfg.experts.rank_by))
-        tracker.log_metrics(parent, {"dataset_transitions": read_meta(dataset).transitions, "dataset_episodes": read_meta(dataset).episodes, "prepare_s": time.time() - t0})
+        behaviour = behaviour_score(dataset)
+        tracker.log_metrics(parent, {"dataset_transitions": read_meta(dataset).transitions, "dataset_episodes": read_meta(dataset).episodes, "prepare_s": time.time() - t0}
+                            | ({} if behaviour is None else {"dataset_normalized_score": behaviour}))
         report_dir = workspace.subdir("reports", cfg.name)
         results = []
         for method in cfg.methods:
             start = time.time()
             labelled = label_step(dataset, experts, method, cfg) if method.labeller != NO_LABELS else dataset
             results.append(train_step(tracker, parent, method, labelled, experts, cfg, start, report_dir))
-        table = markdown_table(results)
+        table = markdown_table(results, behaviour)
         (report_dir / "results.md").write_text(table)
-        (report_dir / "results.json").write_text(json.dumps(results, indent=2))
-        tracker.log_artifact(parent, report_dir / "results.md")
+        (report_dir / "results.json").write_text(json.dumps({"results": results, "behaviour_score": behaviour}, indent=2))
+        plot_scores(results, report_dir / "scores.png", behaviour, title=cfg.name)
+        for artifact in ("results.md", "results.json", "scores.png"):
+            tracker.log_artifact(parent, report_dir / artifact)
         tracker.log_artifact(parent, config_file)
         print(table)
         tracker.end_run(parent)
-        return {"results": results, "mlflow_run_id": parent, "report": str(report_dir / "results.md")}
+        return {"results": results, "behaviour_score": behaviour, "mlflow_run_id": parent, "report": str(report_dir / "results.md")}
     except BaseException:
         tracker.end_run(parent, "FAILED")
         raise
@@ -126,10 +131,10 @@ def main() -> None:
     overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
     start = time.time()
     out = label_and_train(args.config, overrides)
-    print_results(out["results"], time.time() - start, out["report"])
+    print_results(out["results"], time.time() - start, out["report"], out["behaviour_score"])
 
 
-def print_results(results: list[dict], total_s: float, report: str) -> None:
+def print_results(results: list[dict], total_s: float, report: str, behaviour: float | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -138,11 +143,11 @@ def print_results(results: list[dict], total_s: float, report: str) -> None:
     table = Table(title=f"label-and-train ({total_s:.0f} s in all)")
     for column in COLUMNS:
         table.add_column(column, justify="left" if column == "method" else "right")
-    for row in result_rows(results):
+    for row in result_rows(results, behaviour):
         table.add_row(*row)
     console = Console()
     console.print(table)
-    console.print(f"report: {report}; MLflow UI: make ui")
+    console.print(f"report: {report} (plot: scores.png beside it); MLflow UI: make ui")
 
 
 if __name__ == "__main__":

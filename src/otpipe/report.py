@@ -9,7 +9,8 @@ import numpy as np
 
 from otpipe.io import atomic_path
 
-COLUMNS = ("method", "normalized score", "± std", "seeds", "label corr (step)", "label corr (return)", "wall s")
+COLUMNS = ("method", "normalized score", "± std", "per seed", "label corr (step)", "label corr (return)", "wall s")
+BEHAVIOUR = "dataset (behaviour)"
 
 
 def _fmt(value, digits=1) -> str:
@@ -18,8 +19,10 @@ def _fmt(value, digits=1) -> str:
     return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
 
-def result_rows(results: Sequence[Mapping]) -> list[list[str]]:
-    """One row per method from flow results ({method, scores, label_quality, wall_s})."""
+def result_rows(results: Sequence[Mapping], behaviour: float | None = None) -> list[list[str]]:
+    """One row per method from flow results ({method, scores, label_quality, wall_s}),
+    then the dataset's own mean normalized score when it is known: the bar a method
+    has to clear to have learned more than the average logged episode."""
     rows = []
     for r in results:
         scores = np.asarray(r["scores"], float)
@@ -28,17 +31,19 @@ def result_rows(results: Sequence[Mapping]) -> list[list[str]]:
             r["method"],
             _fmt(float(scores.mean())),
             _fmt(float(scores.std())),
-            str(len(scores)),
+            ", ".join(_fmt(float(v)) for v in scores),
             _fmt(quality.get("step_correlation"), 3),
             _fmt(quality.get("return_correlation"), 3),
             _fmt(float(r["wall_s"]), 0),
         ])
+    if behaviour is not None:
+        rows.append([BEHAVIOUR, _fmt(float(behaviour))] + ["-"] * (len(COLUMNS) - 2))
     return rows
 
 
-def markdown_table(results: Sequence[Mapping]) -> str:
+def markdown_table(results: Sequence[Mapping], behaviour: float | None = None) -> str:
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(row) + " |" for row in result_rows(results)]
+    lines += ["| " + " | ".join(row) + " |" for row in result_rows(results, behaviour)]
     return "\n".join(lines) + "\n"
 
 
@@ -98,6 +103,28 @@ def plot_learning_curves(histories: Mapping[str, Sequence[Mapping]], keys: Seque
         ax.set_title(key)
         ax.set_xlabel("update")
     axes[0][0].legend(fontsize=7)
+    out = _save(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
+def plot_scores(results: Sequence[Mapping], path: str | Path, behaviour: float | None = None, title: str = "") -> Path:
+    """A bar per method (mean normalized score, std over seeds as the error bar), each
+    seed as a dot, the dataset's own score as a dashed line."""
+    plt = _figure()
+    names = [r["method"] for r in results]
+    scores = [np.asarray(r["scores"], float) for r in results]
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.9 * len(names) + 1.5), 3.6))
+    ax.bar(x, [s.mean() for s in scores], yerr=[s.std() for s in scores], color="tab:blue", alpha=0.6, capsize=4)
+    for i, s in enumerate(scores):
+        ax.scatter(np.full(len(s), i), s, color="black", s=12, zorder=3)
+    if behaviour is not None:
+        ax.axhline(behaviour, color="tab:gray", ls="--", lw=1, label=f"{BEHAVIOUR} {behaviour:.1f}")
+        ax.legend(fontsize=8, loc="lower right")
+    ax.set_xticks(x, names, rotation=30, ha="right")
+    ax.set_ylabel("normalized score")
+    ax.set_title(title or "normalized score per method (dots: seeds)")
     out = _save(fig, Path(path))
     plt.close(fig)
     return out

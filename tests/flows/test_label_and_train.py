@@ -60,4 +60,9 @@ def test_flow_labels_trains_evaluates_records_and_caches(prefect_harness, tiny_c
     label_and_train(config)
     assert len(list(evaluations.glob("*/evaluation.json"))) == 2
     report = json.loads((isolated_home / "reports" / "tiny" / "results.json").read_text())
-    assert {r["method"] for r in report} == {"iql+ot", "iql+true"}
+    assert {r["method"] for r in report["results"]} == {"iql+ot", "iql+true"}
+    # The generated dataset's own score is the table's reference row.
+    assert report["behaviour_score"] == out["behaviour_score"] and out["behaviour_score"] is not None
+    assert "dataset (behaviour)" in (isolated_home / "reports" / "tiny" / "results.md").read_text()
+    parent_artifacts = {a.path for a in Tracker().client.list_artifacts(parent.info.run_id)}
+    assert {"results.md", "results.json", "scores.png"} <= parent_artifacts

@@ -41,3 +41,10 @@ def dataset_info(path: str | Path) -> dict:
         true = dataset.episode_returns("true_reward")["return"].to_numpy()
         info["true_returns"] = {"mean": float(true.mean()), "min": float(true.min()), "max": float(true.max())}
     return info
+
+
+def behaviour_score(path: str | Path) -> float | None:
+    """The dataset's mean normalized episode return, None without rewards or the
+    environment's reference scores."""
+    normalized = dataset_info(path)["normalized_returns"]
+    return None if normalized is None else normalized["mean"]

@@ -1,0 +1,42 @@
+"""The results table and the scores plot."""
+
+import numpy as np
+import pytest
+
+from otpipe.report import BEHAVIOUR, COLUMNS, markdown_table, plot_scores, result_rows
+
+RESULTS = [
+    {"method": "iql+ot", "scores": [96.0, 98.0], "label_quality": {"step_correlation": 0.2, "return_correlation": 0.999}, "wall_s": 812.0},
+    {"method": "bc+none", "scores": [75.1, 11.3], "label_quality": None, "wall_s": 120.0},
+]
+
+
+def test_rows_give_mean_std_and_every_seed():
+    rows = result_rows(RESULTS)
+    assert [r[0] for r in rows] == ["iql+ot", "bc+none"]
+    ot, bc = rows
+    assert ot[1:4] == ["97.0", "1.0", "96.0, 98.0"]  # std over seeds (population), then each seed
+    assert bc[1:4] == ["43.2", "31.9", "75.1, 11.3"]
+    assert ot[4:6] == ["0.200", "0.999"] and bc[4:6] == ["-", "-"]
+    assert all(len(r) == len(COLUMNS) for r in rows)
+
+
+def test_behaviour_row_only_when_known():
+    assert BEHAVIOUR not in markdown_table(RESULTS)
+    table = markdown_table(RESULTS, behaviour=63.94)
+    last = table.strip().splitlines()[-1]
+    assert last.startswith(f"| {BEHAVIOUR} | 63.9 |")
+    assert len(table.strip().splitlines()) == 2 + len(RESULTS) + 1
+
+
+@pytest.mark.parametrize("behaviour", [None, 63.9])
+def test_scores_plot_is_a_png(tmp_path, behaviour):
+    out = plot_scores(RESULTS, tmp_path / "scores.png", behaviour)
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
+    assert not list(tmp_path.glob("*.tmp*"))  # written atomically, nothing left beside it
+
+
+def test_nan_score_is_shown_as_missing():
+    rows = result_rows([{"method": "x", "scores": [np.nan], "label_quality": None, "wall_s": 1.0}])
+    assert rows[0][1] == "-"
