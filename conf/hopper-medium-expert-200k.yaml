@@ -1,6 +1,7 @@
 # The baselines issue's comparison table: a generated hopper-medium-expert of about
 # 200k transitions, its best episode as the one expert demo; every labeller with IQL,
-# true and OT rewards with TD3+BC, BC on the demo and DemoDICE; 50k updates, 2 seeds.
+# true and OT rewards with TD3+BC, BC on the demo, 10% BC (the best tenth of episodes by
+# true return) and DemoDICE; 50k updates, 2 seeds.
 #   OTPIPE_HOME=/somewhere/persistent .venv/bin/python -m flows.label_and_train --config conf/hopper-medium-expert-200k.yaml
 # Every step is cached and training resumes, so an interrupted run continues when
 # started again with the same OTPIPE_HOME.
@@ -21,6 +22,7 @@ methods:
   - {labeller: ot, learner: td3bc}
   - {labeller: "true", learner: td3bc}
   - {labeller: none, learner: bc}
+  - {labeller: none, learner: bc10}
   - {labeller: none, learner: demodice}
 labellers:
   ot: {epsilon: 0.01, alpha: 5.0, beta: 5.0, cost: cosine, atoms: obs, threshold: 1.0e-4}

@@ -25,3 +25,17 @@ def test_errors_name_the_file(tmp_path):
 def test_override_into_a_scalar_is_refused():
     with pytest.raises(ValueError, match="not a mapping"):
         apply_overrides({"steps": 3}, {"steps.x": 1})
+
+
+def test_every_shipped_config_loads_and_pairs_labellers_with_learners_that_read_them():
+    from pathlib import Path
+
+    from otpipe.agents.train import check_labeller
+    from otpipe.config import NO_LABELS
+
+    configs = sorted(Path("conf").glob("*.yaml"))
+    assert configs
+    for path in configs:
+        cfg = load_config(path)
+        for method in cfg.methods:
+            check_labeller(method.learner, labelled=method.labeller != NO_LABELS)
