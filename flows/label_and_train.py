@@ -79,7 +79,7 @@ def train_step(tracker: Tracker, parent: str, method: MethodConfig, labelled: Pa
     train_on, reads_experts = training_data(method.learner, labelled, experts)
     runs = []
     for seed in cfg.seeds:
-        run_dir = Path(run_cached(train_policy, dataset=train_on, experts=reads_experts, algo=method.learner, params=cfg.learner_params(method.learner), steps=cfg.steps, seed=seed))
+        run_dir = Path(run_cached(train_policy, dataset=train_on, experts=reads_experts, algo=method.learner, params=cfg.learner_params(method), steps=cfg.steps, seed=seed))
         eval_file = Path(run_cached(evaluate_policy, run=run_dir, episodes=cfg.evaluation.episodes, seed=cfg.evaluation.seed + seed))
         runs.append((seed, run_dir, eval_file))
     return record_method(tracker, f"otpipe/{cfg.name}", parent, method, labelled, runs, cfg, time.time() - start, report_dir)

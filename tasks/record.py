@@ -42,7 +42,7 @@ def record_method(
         "labeller": method.labeller,
         "learner": method.learner,
         "labeller_params": cfg.labeller_params(method.labeller),
-        "learner_params": cfg.learner_params(method.learner),
+        "learner_params": cfg.learner_params(method),
     }
     method_run = tracker.start_run(experiment, method.name, params=params, parent_run_id=parent)
     if quality:

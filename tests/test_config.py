@@ -39,3 +39,17 @@ def test_every_shipped_config_loads_and_pairs_labellers_with_learners_that_read_
         cfg = load_config(path)
         for method in cfg.methods:
             check_labeller(method.learner, labelled=method.labeller != NO_LABELS)
+
+
+def test_a_method_may_override_its_learners_params_and_names_are_unique(tmp_path):
+    import pytest
+
+    cfg = load_config("conf/quickstart.yaml", {
+        "learners": {"iql": {"expectile": 0.8, "temperature": 3.0}},
+        "methods": [{"labeller": "ot"}, {"labeller": "seabo", "learner_params": {"reward_scaling": "none", "expectile": 0.7}}],
+    })
+    ot, seabo = cfg.methods
+    assert cfg.learner_params(ot) == {"expectile": 0.8, "temperature": 3.0}
+    assert cfg.learner_params(seabo) == {"expectile": 0.7, "temperature": 3.0, "reward_scaling": "none"}
+    with pytest.raises(ValueError, match="iql\\+ot.*more than once"):
+        load_config("conf/quickstart.yaml", {"methods": [{"labeller": "ot"}, {"labeller": "ot", "learner": "iql"}]})

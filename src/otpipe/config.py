@@ -52,6 +52,9 @@ NO_LABELS = "none"  # the labeller of learners that read the experts directly (B
 class MethodConfig(Strict):
     labeller: str  # a name in `labelling.registry.LABELLERS`; `none` for learners that need no labels
     learner: str = "iql"
+    # Over `learners.<learner>` for this pair alone: a labeller may come with its own
+    # learner settings (SEABO trains IQL on its rewards unscaled).
+    learner_params: dict[str, Any] = Field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -103,6 +106,14 @@ class PipelineConfig(Strict):
     relabel: RelabelConfig = RelabelConfig()
     runner: RunnerConfig = RunnerConfig()
 
+    @model_validator(mode="after")
+    def _method_names_unique(self) -> PipelineConfig:
+        names = [m.name for m in self.methods]
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ValueError(f"methods: {repeated} listed more than once (one run per (learner, labeller) pair)")
+        return self
+
     def relabel_method(self) -> MethodConfig:
         wanted = self.relabel.method
         for method in self.methods:
@@ -113,8 +124,8 @@ class PipelineConfig(Strict):
     def labeller_params(self, method: str) -> dict[str, Any]:
         return dict(self.labellers.get(method, {}))
 
-    def learner_params(self, algo: str) -> dict[str, Any]:
-        return dict(self.learners.get(algo, {}))
+    def learner_params(self, method: MethodConfig) -> dict[str, Any]:
+        return {**self.learners.get(method.learner, {}), **method.learner_params}
 
 
 def apply_overrides(data: dict, overrides: dict[str, Any] | None) -> dict:
