@@ -18,7 +18,10 @@ methods:
   - {labeller: uds, learner: iql}
   - {labeller: oril, learner: iql}
   - {labeller: pwil, learner: iql}
-  - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}  # SEABO: IQL on its rewards unscaled
+  # SEABO trains IQL on its rewards unscaled; its published defaults, then its published
+  # setting for hopper-medium-expert.
+  - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}
+  - {labeller: seabo, learner: iql, variant: hme, labeller_params: {alpha: 10.0, beta: 0.1}, learner_params: {reward_scaling: none}}
   - {labeller: ot, learner: td3bc}
   - {labeller: "true", learner: td3bc}
   - {labeller: none, learner: bc}
@@ -29,7 +32,7 @@ labellers:
   uds: {}
   oril: {eta: 0.5, learning_rate: 1.0e-4, hidden: [256, 256], batch_size: 256, steps: 10000}
   pwil: {alpha: 5.0, beta: 5.0, atoms: obs+action}
-  seabo: {alpha: 10.0, beta: 0.1}  # SEABO's published setting for hopper-medium-expert (defaults 1, 0.5)
+  seabo: {alpha: 1.0, beta: 0.5}
 learners:
   iql: {}
   td3bc: {}

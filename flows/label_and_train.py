@@ -67,7 +67,7 @@ def label_shards(dataset: Path, experts: Path, method: str, params: dict) -> lis
 
 
 def label_step(dataset: Path, experts: Path, method: MethodConfig, cfg: PipelineConfig) -> Path:
-    params = cfg.labeller_params(method.labeller)
+    params = cfg.labeller_params(method)
     # A subflow, so that only the labelling goes to the configured runner (a Dask cluster).
     shards = label_shards.with_options(task_runner=task_runner(cfg.runner))
     labels = [Path(p) for p in shards(dataset, experts, method.labeller, params)]

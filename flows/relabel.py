@@ -57,7 +57,7 @@ def relabel(config: str = DEFAULT_CONFIG, overrides: dict | None = None, retrain
     inbox, store = pipeline_inbox(cfg), pipeline_store(cfg)
     tracker = Tracker()
     experiment = f"otpipe/{cfg.name}"
-    params = {"config_file": str(config_file), "method": method.name, "labeller_params": cfg.labeller_params(method.labeller), "inbox": str(inbox.root), "store": str(store.root), "retrain": retrain}
+    params = {"config_file": str(config_file), "method": method.name, "labeller_params": cfg.labeller_params(method), "inbox": str(inbox.root), "store": str(store.root), "retrain": retrain}
     parent = tracker.start_run(experiment, f"relabel {time.strftime('%Y-%m-%d %H:%M:%S')}", params=params, tags={"config_file": str(config_file), "otpipe.flow": "relabel", **flow_run_tags()})
     try:
         dataset = dataset_step(cfg)

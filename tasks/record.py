@@ -41,7 +41,7 @@ def record_method(
     params = {
         "labeller": method.labeller,
         "learner": method.learner,
-        "labeller_params": cfg.labeller_params(method.labeller),
+        "labeller_params": cfg.labeller_params(method),
         "learner_params": cfg.learner_params(method),
     }
     method_run = tracker.start_run(experiment, method.name, params=params, parent_run_id=parent)

@@ -7,7 +7,7 @@ def test_quickstart_config_loads_and_overrides_apply():
     cfg = load_config("conf/quickstart.yaml", {"steps": 7, "dataset.transitions": 123})
     assert cfg.steps == 7 and cfg.dataset.transitions == 123
     assert [m.name for m in cfg.methods] == ["iql+ot", "iql+true"]
-    assert cfg.labeller_params("ot")["epsilon"] == 0.01
+    assert cfg.labeller_params(cfg.methods[0])["epsilon"] == 0.01
 
 
 def test_errors_name_the_file(tmp_path):
@@ -41,15 +41,26 @@ def test_every_shipped_config_loads_and_pairs_labellers_with_learners_that_read_
             check_labeller(method.learner, labelled=method.labeller != NO_LABELS)
 
 
-def test_a_method_may_override_its_learners_params_and_names_are_unique(tmp_path):
-    import pytest
-
+def test_a_method_may_override_its_labellers_and_learners_params():
     cfg = load_config("conf/quickstart.yaml", {
         "learners": {"iql": {"expectile": 0.8, "temperature": 3.0}},
-        "methods": [{"labeller": "ot"}, {"labeller": "seabo", "learner_params": {"reward_scaling": "none", "expectile": 0.7}}],
+        "methods": [
+            {"labeller": "seabo"},
+            {"labeller": "seabo", "variant": "tuned", "labeller_params": {"alpha": 10.0}, "learner_params": {"reward_scaling": "none", "expectile": 0.7}},
+        ],
     })
-    ot, seabo = cfg.methods
-    assert cfg.learner_params(ot) == {"expectile": 0.8, "temperature": 3.0}
-    assert cfg.learner_params(seabo) == {"expectile": 0.7, "temperature": 3.0, "reward_scaling": "none"}
-    with pytest.raises(ValueError, match="iql\\+ot.*more than once"):
-        load_config("conf/quickstart.yaml", {"methods": [{"labeller": "ot"}, {"labeller": "ot", "learner": "iql"}]})
+    plain, tuned = cfg.methods
+    assert (plain.name, tuned.name) == ("iql+seabo", "iql+seabo@tuned")
+    assert cfg.learner_params(plain) == {"expectile": 0.8, "temperature": 3.0}
+    assert cfg.learner_params(tuned) == {"expectile": 0.7, "temperature": 3.0, "reward_scaling": "none"}
+    assert cfg.labeller_params(plain) == {"alpha": 1.0, "beta": 0.5}
+    assert cfg.labeller_params(tuned) == {"alpha": 10.0, "beta": 0.5}
+
+
+@pytest.mark.parametrize("methods, problem", [
+    ([{"labeller": "ot"}, {"labeller": "ot", "learner": "iql"}], "more than once"),
+    ([{"labeller": "ot", "variant": "a b"}], "variant"),
+])
+def test_method_names_are_unique_and_plain(methods, problem):
+    with pytest.raises(ValueError, match=problem):
+        load_config("conf/quickstart.yaml", {"methods": methods})

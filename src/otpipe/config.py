@@ -52,13 +52,17 @@ NO_LABELS = "none"  # the labeller of learners that read the experts directly (B
 class MethodConfig(Strict):
     labeller: str  # a name in `labelling.registry.LABELLERS`; `none` for learners that need no labels
     learner: str = "iql"
-    # Over `learners.<learner>` for this pair alone: a labeller may come with its own
-    # learner settings (SEABO trains IQL on its rewards unscaled).
+    # Over `labellers.<labeller>` / `learners.<learner>` for this pair alone: a labeller
+    # may come with its own learner settings (SEABO trains IQL on its rewards unscaled).
+    labeller_params: dict[str, Any] = Field(default_factory=dict)
     learner_params: dict[str, Any] = Field(default_factory=dict)
+    # Tells apart two settings of the same pair in one config: `iql+seabo@tuned`.
+    variant: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_.-]+$")
 
     @property
     def name(self) -> str:
-        return f"{self.learner}+{self.labeller}"
+        pair = f"{self.learner}+{self.labeller}"
+        return f"{pair}@{self.variant}" if self.variant else pair
 
 
 class EvaluationConfig(Strict):
@@ -111,7 +115,7 @@ class PipelineConfig(Strict):
         names = [m.name for m in self.methods]
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
-            raise ValueError(f"methods: {repeated} listed more than once (one run per (learner, labeller) pair)")
+            raise ValueError(f"methods: {repeated} listed more than once (give one a `variant` to run a pair twice)")
         return self
 
     def relabel_method(self) -> MethodConfig:
@@ -121,8 +125,8 @@ class PipelineConfig(Strict):
                 return method
         raise ValueError(f"relabel.method: no method {wanted!r} in {[m.name for m in self.methods]}" if wanted else "relabel: no method with a labeller")
 
-    def labeller_params(self, method: str) -> dict[str, Any]:
-        return dict(self.labellers.get(method, {}))
+    def labeller_params(self, method: MethodConfig) -> dict[str, Any]:
+        return {**self.labellers.get(method.labeller, {}), **method.labeller_params}
 
     def learner_params(self, method: MethodConfig) -> dict[str, Any]:
         return {**self.learners.get(method.learner, {}), **method.learner_params}

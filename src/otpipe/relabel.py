@@ -60,12 +60,12 @@ def relabel_method(cfg: PipelineConfig) -> MethodConfig:
 
 def labels_basis(cfg: PipelineConfig) -> dict:
     """What a store's labels depend on; appending under another basis is refused."""
-    labeller = relabel_method(cfg).labeller
+    method = relabel_method(cfg)
     return {
         "dataset": cfg.dataset.model_dump(),
         "experts": cfg.experts.model_dump(),
-        "labeller": labeller,
-        "params": cfg.labeller_params(labeller),
+        "labeller": method.labeller,
+        "params": cfg.labeller_params(method),
     }
 
 

@@ -259,5 +259,5 @@ def test_otpipe_label_runs_every_baseline(tmp_path, make_dataset, method, params
 def test_the_quickstart_config_holds_valid_baseline_settings():
     cfg = load_config("conf/quickstart.yaml", {"methods": [{"labeller": m} for m in ("uds", "oril", "pwil", "seabo")]})
     assert [m.name for m in cfg.methods] == ["iql+uds", "iql+oril", "iql+pwil", "iql+seabo"]
-    for name, config_class in (("uds", UDSConfig), ("oril", ORILConfig), ("pwil", PWILConfig), ("seabo", SEABOConfig)):
-        assert config_from_params(name, config_class, cfg.labeller_params(name)) == config_class()  # the published defaults
+    for method, (name, config_class) in zip(cfg.methods, (("uds", UDSConfig), ("oril", ORILConfig), ("pwil", PWILConfig), ("seabo", SEABOConfig))):
+        assert config_from_params(name, config_class, cfg.labeller_params(method)) == config_class()  # the published defaults
