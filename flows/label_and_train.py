@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -145,7 +146,7 @@ def print_results(results: list[dict], total_s: float, report: str, behaviour: f
         table.add_column(column, justify="left" if column == "method" else "right")
     for row in result_rows(results, behaviour):
         table.add_row(*row)
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 140)  # a log file gets the table unwrapped
     console.print(table)
     console.print(f"report: {report} (plot: scores.png beside it); MLflow UI: make ui")
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from otpipe.io import atomic_path
 
-COLUMNS = ("method", "normalized score", "± std", "per seed", "label corr (step)", "label corr (return)", "wall s")
+COLUMNS = ("method", "normalized score", "± std", "per seed", "label corr (step)", "label corr (return)", "flow s")  # flow s: this flow run's seconds on the method (0 when all of it was cached)
 BEHAVIOUR = "dataset (behaviour)"
 
 
