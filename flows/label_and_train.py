@@ -21,6 +21,7 @@ from otpipe.agents.train import check_labeller, training_data
 from otpipe.config import NO_LABELS, MethodConfig, PipelineConfig, load_config
 from otpipe.data.info import behaviour_score
 from otpipe.data.schema import read_meta, shard_paths
+from otpipe.io import write_text_atomic
 from otpipe.labelling.registry import labels_per_shard
 from otpipe.report import markdown_table, plot_scores
 from otpipe.tracking import Tracker
@@ -110,8 +111,8 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
             labelled = label_step(dataset, experts, method, cfg) if method.labeller != NO_LABELS else dataset
             results.append(train_step(tracker, parent, method, labelled, experts, cfg, start, report_dir))
         table = markdown_table(results, behaviour)
-        (report_dir / "results.md").write_text(table)
-        (report_dir / "results.json").write_text(json.dumps({"results": results, "behaviour_score": behaviour}, indent=2))
+        write_text_atomic(report_dir / "results.md", table)
+        write_text_atomic(report_dir / "results.json", json.dumps({"results": results, "behaviour_score": behaviour}, indent=2))
         plot_scores(results, report_dir / "scores.png", behaviour, title=cfg.name)
         for artifact in ("results.md", "results.json", "scores.png"):
             tracker.log_artifact(parent, report_dir / artifact)
