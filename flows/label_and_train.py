@@ -101,8 +101,8 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
         t0 = time.time()
         dataset = dataset_step(cfg)
         experts = Path(run_cached(select_experts_task, dataset=dataset, top_k=None if cfg.experts.demo else cfg.experts.top_k, demo=Path(cfg.experts.demo) if cfg.experts.demo else None, rank_by=cfg.experts.rank_by))
-        behaviour = behaviour_score(dataset)
-        tracker.log_metrics(parent, {"dataset_transitions": read_meta(dataset).transitions, "dataset_episodes": read_meta(dataset).episodes, "prepare_s": time.time() - t0}
+        meta, behaviour = read_meta(dataset), behaviour_score(dataset)
+        tracker.log_metrics(parent, {"dataset_transitions": meta.transitions, "dataset_episodes": meta.episodes, "prepare_s": time.time() - t0}
                             | ({} if behaviour is None else {"dataset_normalized_score": behaviour}))
         report_dir = workspace.subdir("reports", cfg.name)
         results = []

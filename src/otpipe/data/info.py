@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 
-from otpipe.data.schema import read_dataset
+from otpipe.data.schema import Dataset, read_dataset, read_meta, read_parquet, shard_paths
 from otpipe.envs import normalized_score
 
 
@@ -45,6 +46,17 @@ def dataset_info(path: str | Path) -> dict:
 
 def behaviour_score(path: str | Path) -> float | None:
     """The dataset's mean normalized episode return, None without rewards or the
-    environment's reference scores."""
-    normalized = dataset_info(path)["normalized_returns"]
-    return None if normalized is None else normalized["mean"]
+    environment's reference scores.
+
+    Reads the two columns it needs, not the dataset: the flow asks on every run,
+    cached or not, of a dataset its preparing task has validated already.
+    """
+    meta = read_meta(path)
+    if meta.ref_min_score is None or meta.ref_max_score is None:
+        return None
+    table = pa.concat_tables([read_parquet(f, ["episode_id", "reward"]) for f in shard_paths(path)])
+    rewards = Dataset(meta, table, Path(path))
+    if not rewards.labelled:
+        return None
+    mean_return = float(rewards.episode_returns()["return"].to_numpy().mean())
+    return float(normalized_score(mean_return, meta.ref_min_score, meta.ref_max_score))

@@ -225,9 +225,9 @@ def shard_paths(path: str | Path) -> list[Path]:
     return sorted((Path(path) / EPISODES_DIR).glob("*.parquet"))
 
 
-def read_parquet(file: str | Path) -> pa.Table:
+def read_parquet(file: str | Path, columns: list[str] | None = None) -> pa.Table:
     try:
-        return pq.read_table(file)
+        return pq.read_table(file, columns=columns)
     except (pa.ArrowException, OSError) as err:
         raise DatasetError(file, f"unreadable Parquet file ({err})") from err
 
