@@ -2,7 +2,15 @@
 
 import pytest
 
-from otpipe.grid_report import grid_markdown, merge_results, plot_curves, plot_grid, table_markdown
+from otpipe.grid_report import (
+    convergence_markdown,
+    grid_markdown,
+    mean_curve,
+    merge_results,
+    plot_curves,
+    plot_grid,
+    table_markdown,
+)
 from otpipe.published import load_published
 
 
@@ -67,6 +75,35 @@ def test_the_report_has_every_table_other_methods_and_failures():
     assert "Other methods" in text and "iql+uds" in text and "2.0 ± 1.0 (2)" in text
     assert "- hopper-medium iql+oril: training failed: boom" in text
     assert "Source:" in text
+
+
+def test_the_mean_curve_keeps_the_steps_every_seed_has():
+    curves = {"seed0": [[10, 40.0], [20, 50.0], [30, 70.0]], "seed1": [[10, 60.0], [20, 54.0]]}
+    assert mean_curve(curves) == [(10, 50.0), (20, 52.0)]
+    assert mean_curve({}) == []
+
+
+def test_the_convergence_section_says_where_iql_on_true_rewards_reaches_the_behaviour_score():
+    below = ok(40.0, 44.0, curves={"seed0": [[10, 30.0], [20, 45.0]], "seed1": [[10, 30.0], [20, 49.0]]})
+    during = ok(48.0, 48.0, curves={"seed0": [[10, 52.0], [20, 48.0]], "seed1": [[10, 50.0], [20, 48.0]]})
+    text = convergence_markdown(
+        [
+            cell("hopper-medium-v2", iql_true=below),  # behaviour 50: mean 47 at best
+            cell("walker2d-medium-v2", iql_true=during),  # mean 51 at 10 updates, 48 at the end
+            cell("hopper-random-v2", iql_true=ok(55.0, 51.0)),  # no curve: its final mean 53
+            cell("halfcheetah-medium-v2", iql_ot=ok(60.0)),  # no IQL+true: no row
+        ]
+    )
+    rows = {
+        line.split("|")[1].strip(): [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in text.splitlines()
+        if line.startswith("| ")
+    }
+    assert rows["hopper-medium"][1:] == ["50.0", "42.0", "47.0 at 20", "-", "**no**"]
+    assert rows["walker2d-medium"][1:] == ["50.0", "48.0", "51.0 at 10", "10", "yes"]
+    assert rows["hopper-random"][-1] == "yes" and "halfcheetah-medium" not in rows
+    assert "reached it on 2 of 3 datasets" in text
+    assert "Does iql+true reach" in grid_markdown(RESULTS, load_published(), ["report-table1"])
 
 
 def test_figures_are_written(tmp_path):

@@ -113,6 +113,62 @@ def other_methods_markdown(cells: Sequence[Mapping], covered: set[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def mean_curve(curves: Mapping[str, Sequence]) -> list[tuple[int, float]]:
+    """The seeds' mean score at each evaluation step every seed has."""
+    by_seed = [dict((int(step), float(score)) for step, score in points) for points in curves.values()]
+    if not by_seed:
+        return []
+    steps = sorted(set.intersection(*(set(points) for points in by_seed)))
+    return [(step, float(np.mean([points[step] for points in by_seed]))) for step in steps]
+
+
+def convergence_markdown(cells: Sequence[Mapping], learner: str = RATIO[1]) -> str:
+    """Per dataset, does `learner` (IQL on true rewards) reach the dataset's behaviour score?
+
+    A learner that stays below the data it learns from is not converged, and a row where
+    OT labels "beat" it tests nothing about the labels; this section says which rows do.
+    Reached: the seeds' final mean, or their mean at some evaluation during training, is
+    at least the behaviour score.
+    """
+    rows = []
+    for cell in cells:
+        result = _cell_methods(cell).get(learner)
+        behaviour = cell.get("behaviour")
+        if not result or result.get("error") or behaviour is None:
+            continue
+        final = _mean_std(result["scores"])
+        curve = mean_curve(result.get("curves") or {})
+        first = next((step for step, score in curve if score >= behaviour), None)
+        best = max(curve, key=lambda point: point[1], default=None)
+        reached = first is not None or (final is not None and final[0] >= behaviour)
+        rows.append(
+            [
+                cell["dataset"],
+                f"{behaviour:.1f}",
+                "-" if final is None else f"{final[0]:.1f}",
+                "-" if best is None else f"{best[1]:.1f} at {best[0]:,}",
+                "-" if first is None else f"{first:,}",
+                "yes" if reached else "**no**",
+            ]
+        )
+    if not rows:
+        return ""
+    reached = sum(row[-1] == "yes" for row in rows)
+    lines = [
+        f"#### Does {learner} reach the dataset's behaviour score?",
+        "",
+        f"{learner} reached it on {reached} of {len(rows)} datasets. Where it does not, it has not learnt, at "
+        "this budget, even what its data already does, and that row's comparison of labels against true "
+        "rewards says nothing.",
+        "",
+        "| dataset | behaviour | final (mean of seeds) | best evaluation during training (at updates) "
+        "| first evaluation at or above behaviour (updates) | reached |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
 def grid_markdown(results: Mapping, published: Published, tables: Sequence[str]) -> str:
     cells = results["cells"]
     parts = [f"# Benchmark grid `{results['grid']}`", ""]
@@ -125,6 +181,9 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
         "where both otpipe's and the published number exist.",
         "",
     ]
+    convergence = convergence_markdown(cells)
+    if convergence:
+        parts += [convergence]
     covered = set()
     for table_id in tables:
         table = published.tables[table_id]
