@@ -24,6 +24,21 @@ datasets:
   - {name: hopper-medium-replay, make: hopper-medium-replay}
   - {name: halfcheetah-medium-replay, make: halfcheetah-medium-replay}
   - {name: walker2d-medium-replay, make: walker2d-medium-replay}
+  # AntMaze (the report's Tables 2 and 5): IQL on the true sparse reward against IQL+OT with
+  # 1 and 10 demos; the AntMaze settings (IQL's, OTR's, 100 final evaluation episodes) come
+  # from the dataset's family. The report's "antmaze-medium" is read as medium-play.
+  - name: antmaze-umaze
+    make: antmaze-umaze
+    transitions: 1000000
+    published_as: antmaze-umaze-v0
+    overrides: &antmaze
+      methods:
+        - {labeller: "true", learner: iql}
+        - {labeller: ot, learner: iql}
+        - {labeller: ot, learner: iql, variant: 10demos, experts: {top_k: 10}}
+      evaluation: {seed: 0, every: 25000, episodes_during: 20}
+  - {name: antmaze-medium-play, make: antmaze-medium-play, transitions: 1000000, published_as: antmaze-medium-v0,
+     overrides: *antmaze}
 pipeline:
   experts: {top_k: 1}
   methods:
@@ -37,7 +52,8 @@ pipeline:
     - {labeller: "true", learner: td3bc}               # Table 7
     - {labeller: ot, learner: td3bc}                   # Table 7, 1 demo
   labellers:
-    ot: {epsilon: 0.01, alpha: 5.0, beta: 5.0, cost: cosine, atoms: obs, threshold: 1.0e-4}
+    # alpha and beta are the family's: 5 and 5 on locomotion (the labeller's defaults), 5 and 1 on AntMaze
+    ot: {epsilon: 0.01, cost: cosine, atoms: obs, threshold: 1.0e-4}
     oril: {eta: 0.5, learning_rate: 1.0e-4, hidden: [256, 256], batch_size: 256, steps: 10000}
   steps: 50000
   seeds: [0, 1]
@@ -49,7 +65,7 @@ optional_methods:
   - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}
   - {labeller: none, learner: bc}
   - {labeller: none, learner: bc10}
-tables: [report-table1, report-table4, report-table6, report-table7, otr-seabo-locomotion]
+tables: [report-table1, report-table4, report-table6, report-table7, report-table2, report-table5, otr-seabo-locomotion]
 # One training at a time: a stack of seeds already spreads over both cores (cores are JAX
 # devices); two IQL stacks at once made about 230 seed-updates/s in all (the grid's
 # first hour), one alone about 320 (docs/benchmarks.md).

@@ -154,3 +154,23 @@ def test_checking_a_config_imports_no_numerical_library():
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("grid", ["conf/grid-cpu.yaml", "conf/grid-paper.yaml"])
+def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_locomotion_the_papers(grid):
+    from otpipe.config import load_grid
+
+    cells = {spec.name: cfg for spec, cfg in load_grid(grid).cells()}
+    for name in ("antmaze-umaze", "antmaze-medium-play"):
+        cfg = cells[name]
+        methods = {m.name: m for m in cfg.resolved()}
+        assert sorted(methods) == ["iql+ot", "iql+ot@10demos", "iql+true"] and cfg.evaluation.episodes == 100
+        ot = methods["iql+ot"]
+        assert (ot.labeller_config.alpha, ot.labeller_config.beta, ot.labeller_config.divide_by_dim) == (
+            5.0,
+            1.0,
+            False,
+        )
+        assert (methods["iql+true"].learner_config.expectile, ot.learner_config.reward_bias) == (0.9, -2.0)
+    ot = {m.name: m for m in cells["hopper-medium"].resolved()}["iql+ot"]
+    assert (ot.labeller_config.alpha, ot.labeller_config.beta, ot.labeller_config.divide_by_dim) == (5.0, 5.0, True)
