@@ -342,7 +342,7 @@ def train_cmd(
 @app.command("evaluate")
 def evaluate_cmd(
     run_dir: Path,
-    episodes: int = typer.Option(10),
+    episodes: Optional[int] = typer.Option(None, min=1, help="default: 10 for locomotion, 100 for AntMaze"),
     seed: int = typer.Option(0),
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
@@ -355,7 +355,8 @@ def evaluate_cmd(
         print_json(result.as_dict())
     else:
         Console().print(
-            f"{run_dir}: return {result.mean_return:.1f} ± {result.std_return:.1f} over {episodes} episodes, "
+            f"{run_dir}: return {result.mean_return:.1f} ± {result.std_return:.1f} "
+            f"over {len(result.returns)} episodes, "
             f"normalized score {result.normalized_score:.1f} ± {result.normalized_std:.1f}"
         )
 

@@ -75,3 +75,17 @@ def test_default_evaluation_episodes_per_family():
     assert default_eval_episodes("AntMaze_Large-v5") == 100
     assert default_eval_episodes("Hopper-v5") == 10
     assert default_eval_episodes("Ant-v5") == 10
+
+
+@pytest.mark.parametrize(("env_id", "asked", "rolled"), [(UMAZE, None, 100), ("Hopper-v5", None, 10), (UMAZE, 3, 3)])
+def test_evaluating_a_run_defaults_to_its_familys_episodes(monkeypatch, env_id, asked, rolled):
+    import types
+
+    from otpipe.agents import train
+
+    seen = {}
+    policy = types.SimpleNamespace(metadata={"env_id": env_id}, mean_action=lambda obs: obs)
+    monkeypatch.setattr(train, "load_policy", lambda run: policy)
+    monkeypatch.setattr(train, "evaluate", lambda env, act, episodes, seed: seen.setdefault("episodes", episodes))
+    train.evaluate_run("a-run", episodes=asked)
+    assert seen["episodes"] == rolled

@@ -39,7 +39,7 @@ from otpipe.agents.loop import StackRun, default_fused, default_stacked, train_s
 # check_labeller and training_data live in the registry; the flows import them from here.
 from otpipe.agents.registry import LEARNERS, check_labeller, make_learner, training_data  # noqa: F401
 from otpipe.data.schema import META_FILE, read_dataset
-from otpipe.evaluation import EvalResult, evaluate
+from otpipe.evaluation import EvalResult, default_eval_episodes, evaluate
 from otpipe.io import file_sha256, write_text_atomic
 from otpipe.nn.numpy_policy import NumpyPolicy, load_actor
 
@@ -295,7 +295,9 @@ def load_policy(run: str | Path) -> NumpyPolicy:
     return load_actor(_policy_path(run))
 
 
-def evaluate_run(run: str | Path, episodes: int = 10, seed: int = 0) -> EvalResult:
-    """Roll the run's deterministic policy out in the env its dataset came from."""
+def evaluate_run(run: str | Path, episodes: int | None = None, seed: int = 0) -> EvalResult:
+    """Roll the run's deterministic policy out in the env its dataset came from, on
+    `episodes` episodes (default: its family's, 10 locomotion, 100 AntMaze)."""
     policy = load_policy(run)
-    return evaluate(policy.metadata["env_id"], policy.mean_action, episodes, seed)
+    env_id = policy.metadata["env_id"]
+    return evaluate(env_id, policy.mean_action, episodes or default_eval_episodes(env_id), seed)
