@@ -2,7 +2,15 @@ import numpy as np
 import pytest
 
 from otpipe.agents.behaviour import shortlist
-from otpipe.antmaze.controller import ENV_ID, GOAL_INPUT_NORM, TARGET_RADIUS, controller_input, progress_reward
+from otpipe.antmaze.controller import (
+    ENV_ID,
+    GOAL_INPUT_NORM,
+    TARGET_RADIUS,
+    controller_input,
+    heading,
+    progress_reward,
+    to_heading_frame,
+)
 from otpipe.envs import check_env_id, env_info, make_env
 from otpipe.evaluation import evaluate
 
@@ -28,14 +36,35 @@ def test_the_controller_env_is_a_gymnasium_env_otpipe_knows():
     assert (info.obs_dim, info.act_dim, info.scored_by_success) == (29, 8, True)
 
 
-def test_observation_is_the_ant_state_without_xy_then_the_target_relative_to_the_torso(env):
+def yaw_quaternion(yaw):
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])  # MuJoCo's (w, x, y, z)
+
+
+def test_heading_is_the_yaw_of_the_torso_quaternion_and_the_heading_frame_turns_with_it():
+    for yaw in (0.0, 0.5, np.pi / 2, -2.0, 3.0):
+        assert heading(yaw_quaternion(yaw)) == pytest.approx(yaw)
+    np.testing.assert_allclose(to_heading_frame([1.0, 0.0], 0.0), [1.0, 0.0])
+    np.testing.assert_allclose(to_heading_frame([1.0, 0.0], np.pi / 2), [0.0, -1.0], atol=1e-12)  # now on its right
+    np.testing.assert_allclose(to_heading_frame([0.0, 2.0], np.pi / 2), [2.0, 0.0], atol=1e-12)  # now ahead
+    np.testing.assert_allclose(np.linalg.norm(to_heading_frame([[3.0, 4.0]], [1.2]), axis=-1), [5.0])
+
+
+def test_observation_is_the_ant_state_without_xy_then_the_target_ahead_of_the_torso(env):
     obs, info = env.reset(seed=3)
     ant = env.unwrapped.ant
     assert obs.shape == (29,)
     np.testing.assert_allclose(obs[:13], ant.data.qpos[2:15])
     np.testing.assert_allclose(obs[13:27], ant.data.qvel[:14])
-    np.testing.assert_allclose(obs[27:], info["target"] - ant.data.qpos[:2])
+    relative = info["target"] - ant.data.qpos[:2]
+    np.testing.assert_allclose(obs[27:], to_heading_frame(relative, heading(ant.data.qpos[3:7])))
     assert TARGET_RADIUS[0] <= np.linalg.norm(obs[27:]) <= TARGET_RADIUS[1] + 0.2  # drawn around the reset noise
+    # Turned a quarter left, the same target is seen a quarter further to the right.
+    qpos = ant.data.qpos.copy()
+    qpos[3:7] = yaw_quaternion(heading(qpos[3:7]) + np.pi / 2)
+    ant.set_state(qpos, ant.data.qvel.copy())
+    turned, *_ = env.step(np.zeros(8))
+    ahead, left = obs[27:]
+    np.testing.assert_allclose(turned[27:], [left, -ahead], atol=0.05)  # it moved a little in the step
 
 
 def test_targets_are_drawn_around_the_ant_in_every_direction():
@@ -81,7 +110,7 @@ def test_next_to_the_target_is_a_success_and_a_new_target_is_drawn(env):
     place(env, target + [0.2, 0.0])
     obs, _, _, _, near = env.step(np.zeros(8))
     assert near["success"]
-    new_target = obs[27:] + env.unwrapped.xy
+    new_target = env.unwrapped.target
     assert np.linalg.norm(new_target - target) > 0.5 and np.linalg.norm(obs[27:]) >= TARGET_RADIUS[0] - 0.1
 
 
@@ -92,11 +121,16 @@ def test_an_episode_scores_its_success_not_its_return():
 
 
 def test_controller_input_from_a_maze_observation_and_a_waypoint():
-    obs = np.arange(29, dtype=np.float32)  # torso at (0, 1)
+    obs = np.arange(29, dtype=np.float32)
+    obs[:2], obs[3:7] = (0.0, 1.0), yaw_quaternion(0.0)  # torso at (0, 1), facing +x
     x = controller_input(obs, [3.0, 5.0])
     np.testing.assert_array_equal(x[:27], obs[2:])
     np.testing.assert_allclose(x[27:], np.array([3.0, 4.0]) / 5.0 * GOAL_INPUT_NORM, rtol=1e-6)
     np.testing.assert_array_equal(controller_input(obs, [0.0, 1.0])[27:], [0.0, 0.0])  # no direction: zero
+    obs[3:7] = yaw_quaternion(np.pi / 2)  # facing +y: the waypoint (3, 4) away is ahead and to the right
+    np.testing.assert_allclose(controller_input(obs, [3.0, 5.0])[27:], np.array([4.0, -3.0]) * 2.0, atol=1e-5)
+    batch = controller_input(np.stack([obs, obs]), [[3.0, 5.0], [0.0, 0.0]])
+    assert batch.shape == (2, 29) and batch.dtype == np.float32
     with pytest.raises(ValueError, match="29"):
         controller_input(np.zeros(27), [0.0, 0.0])
 

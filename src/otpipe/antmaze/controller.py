@@ -11,7 +11,12 @@ AntGoalReaching-v0` trains it with the project's SAC like any other env:
   uniform angle, radius uniform up to 10), here from 1 m out so that no target counts as
   reached where the ant stands;
 - the observation (29 values) is the ant's 27-d state (qpos[2:15], qvel[:14]: no x, y) and
-  the target relative to the torso in the world frame, as D4RL's goal-reaching env gives it;
+  the target relative to the torso, turned into the torso's heading frame (x ahead, y to
+  its left). D4RL's goal-reaching env gave it in the world frame; with that input otpipe's
+  SAC learnt to stand still (250k steps: 0.007 m/s toward its targets, no target reached),
+  since a world-frame target asks the policy to work out its own heading from the torso's
+  quaternion before any step pays. In its own frame "the target is ahead" is one gait
+  whichever way the ant faces;
 - the reward is Ant-v5's own with its forward velocity replaced by the velocity toward the
   target (progress, m/s), plus its healthy reward and control and contact costs. D4RL's was
   the negative distance; with Ant-v5's unhealthy termination an all-negative reward makes
@@ -45,10 +50,24 @@ TARGET_RADIUS = (1.0, 10.0)  # D4RL's disk of radius 10, without the innermost m
 GOAL_INPUT_NORM = 10.0
 
 
+def heading(quaternion) -> np.ndarray:
+    """The yaw (radians about the vertical) of MuJoCo quaternions (w, x, y, z) on the last axis."""
+    w, x, y, z = np.moveaxis(np.asarray(quaternion, np.float64), -1, 0)
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def to_heading_frame(vector, yaw) -> np.ndarray:
+    """World-frame planar vectors (x, y on the last axis) as seen by a body turned by `yaw`."""
+    vector = np.asarray(vector, np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * vector[..., 0] + s * vector[..., 1], c * vector[..., 1] - s * vector[..., 0]], axis=-1)
+
+
 def controller_input(maze_observation: np.ndarray, waypoint) -> np.ndarray:
-    """The controller's 29 inputs from an AntMaze observation (D4RL's 29-d layout, torso x, y
-    first) and the waypoint (x, y) it should head for: the ant's state without x, y, then the
-    waypoint relative to the torso scaled to `GOAL_INPUT_NORM`, as D4RL's generator did."""
+    """The controller's 29 inputs from an AntMaze observation (D4RL's 29-d layout: torso x, y,
+    then qpos[2:] with the torso's quaternion at 3:7, then qvel) and the waypoint (x, y) it
+    should head for: the ant's state without x, y, then the waypoint relative to the torso
+    scaled to `GOAL_INPUT_NORM` (as D4RL's generator did) in the torso's heading frame."""
     obs = np.asarray(maze_observation, np.float32)
     if obs.shape[-1] != OBS_DIM:
         raise ValueError(f"an AntMaze observation has {OBS_DIM} values, got shape {obs.shape}")
@@ -56,7 +75,8 @@ def controller_input(maze_observation: np.ndarray, waypoint) -> np.ndarray:
     norm = np.linalg.norm(relative, axis=-1, keepdims=True)
     # A waypoint exactly under the torso has no direction: it is passed on unscaled (zero).
     scaled = np.where(norm > 0, relative / np.maximum(norm, 1e-12) * GOAL_INPUT_NORM, relative)
-    return np.concatenate([obs[..., 2:], scaled.astype(np.float32)], axis=-1)
+    ahead = to_heading_frame(scaled, heading(obs[..., 3:7]))
+    return np.concatenate([obs[..., 2:], ahead.astype(np.float32)], axis=-1)
 
 
 def progress_reward(xy_before, xy_after, target, dt: float) -> float:
@@ -93,7 +113,8 @@ class GoalReachingAnt(gym.Env):
         return self.xy + radius * np.array([np.cos(angle), np.sin(angle)])
 
     def _observation(self, ant_obs: np.ndarray) -> np.ndarray:
-        return np.concatenate([ant_obs[2:], self.target - ant_obs[:2]])
+        # ant_obs is qpos (x, y, z, the torso's quaternion, 8 joints) then qvel
+        return np.concatenate([ant_obs[2:], to_heading_frame(self.target - ant_obs[:2], heading(ant_obs[3:7]))])
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
