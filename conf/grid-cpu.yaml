@@ -1,24 +1,32 @@
-# The report's grid at a budget this 2-core CPU machine finishes in about six hours:
-# the datasets of the report, the methods of its Tables 1, 4, 6 and 7, 2 seeds.
+# The report's grid at a CPU budget for this 2-core machine: the datasets of the report,
+# the medium-replay rows of OTR's and SEABO's table, AntMaze's Tables 2 and 5, the methods
+# of Tables 1, 4, 6 and 7, 2 seeds.
 #   .venv/bin/otpipe grid conf/grid-cpu.yaml
 # Every step is cached and training resumes from its checkpoints: after an
-# interruption, the same command (same $OTPIPE_HOME) continues where it stopped.
+# interruption, the same command (same $OTPIPE_HOME) continues where it stopped; a few
+# datasets at a time: --set 'datasets=[...]', then `otpipe grid-report` merges the parts.
 name: report-grid-cpu
 budget: >-
-  CPU budget (2 cores): generated datasets of 100k transitions (medium) and 200k
-  (medium-expert: 100k medium then 100k expert), a tenth of D4RL's sizes; 50k updates
-  per training (the papers: 1M), every training evaluated on 5 episodes every 10k
-  updates for its score curve; 2 seeds (the papers: 5); 10 final evaluation episodes
-  per seed. Updates were spent before cells: no optional rows, the fewest seeds the
-  grid allows.
+  CPU budget (2 cores): generated datasets of 100k transitions (medium), 200k
+  (medium-expert: 100k medium then 100k expert), the SAC runs' whole buffers up to their
+  medium policies (medium-replay, 125k-225k) and 1M (AntMaze, D4RL's size); 100k updates
+  per training on medium and medium-replay, 200k on medium-expert and AntMaze (the
+  papers: 1M), chosen so that IQL on the true rewards reaches the dataset's own score
+  (measured on hopper-medium-expert: 64.8 at 60k updates, 98 from 120k; behaviour 64.1);
+  every training evaluated during training for its score curve (locomotion 5 episodes
+  every 10k updates, AntMaze 20 every 25k); 2 seeds (the papers: 5); 10 final evaluation
+  episodes per seed (AntMaze 100). Updates were spent before cells: no optional rows,
+  the fewest seeds the grid allows. About 20 hours of this machine in all (an estimate from
+  the training rates of docs/benchmarks.md), more than the
+  six hours aimed at: the grid runs in parts.
 datasets:
   # medium first: the trainings run in this order, so an interrupted grid has whole rows
   - {name: halfcheetah-medium, make: halfcheetah-medium, transitions: 100000}
   - {name: hopper-medium, make: hopper-medium, transitions: 100000}
   - {name: walker2d-medium, make: walker2d-medium, transitions: 100000}
-  - {name: halfcheetah-medium-expert, make: halfcheetah-medium-expert, transitions: 200000}
-  - {name: hopper-medium-expert, make: hopper-medium-expert, transitions: 200000}
-  - {name: walker2d-medium-expert, make: walker2d-medium-expert, transitions: 200000}
+  - {name: halfcheetah-medium-expert, make: halfcheetah-medium-expert, transitions: 200000, overrides: {steps: 200000}}
+  - {name: hopper-medium-expert, make: hopper-medium-expert, transitions: 200000, overrides: {steps: 200000}}
+  - {name: walker2d-medium-expert, make: walker2d-medium-expert, transitions: 200000, overrides: {steps: 200000}}
   # medium-replay: otpipe's own SAC runs' buffers up to their medium policies, whole
   # (200k, 125k, 225k transitions: docs/methods.md#medium-replay), rows of the OTR/SEABO table
   - {name: hopper-medium-replay, make: hopper-medium-replay}
@@ -36,6 +44,7 @@ datasets:
         - {labeller: "true", learner: iql}
         - {labeller: ot, learner: iql}
         - {labeller: ot, learner: iql, variant: 10demos, experts: {top_k: 10}}
+      steps: 200000
       evaluation: {seed: 0, every: 25000, episodes_during: 20}
   - {name: antmaze-medium-play, make: antmaze-medium-play, transitions: 1000000, published_as: antmaze-medium-v0,
      overrides: *antmaze}
@@ -55,7 +64,7 @@ pipeline:
     # alpha and beta are the family's: 5 and 5 on locomotion (the labeller's defaults), 5 and 1 on AntMaze
     ot: {epsilon: 0.01, cost: cosine, atoms: obs, threshold: 1.0e-4}
     oril: {eta: 0.5, learning_rate: 1.0e-4, hidden: [256, 256], batch_size: 256, steps: 10000}
-  steps: 50000
+  steps: 100000
   seeds: [0, 1]
   episodes_per_shard: 50
   evaluation: {episodes: 10, seed: 0, every: 10000, episodes_during: 5}
