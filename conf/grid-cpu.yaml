@@ -16,9 +16,10 @@ budget: >-
   every training evaluated during training for its score curve (locomotion 5 episodes
   every 10k updates, AntMaze 20 every 25k); 2 seeds (the papers: 5); 10 final evaluation
   episodes per seed (AntMaze 100). Updates were spent before cells: no optional rows,
-  the fewest seeds the grid allows. About 20 hours of this machine in all (an estimate from
-  the training rates of docs/benchmarks.md), more than the
-  six hours aimed at: the grid runs in parts.
+  the fewest seeds the grid allows. About 25 hours of this machine in all (estimated from
+  the training rates in docs/benchmarks.md: 1.9 h a dataset at 100k updates, 3.8 h at
+  200k, DemoDICE, at a quarter of IQL's rate, two fifths of it), four times the six hours
+  aimed at: the grid runs in parts, a few datasets a sitting.
 datasets:
   # medium first: the trainings run in this order, so an interrupted grid has whole rows
   - {name: halfcheetah-medium, make: halfcheetah-medium, transitions: 100000}
