@@ -1,3 +1,5 @@
+import types
+
 import numpy as np
 import pytest
 
@@ -139,3 +141,22 @@ def test_ship_shortlists_the_latest_of_equally_successful_controllers():
     history = [{"step": s, "normalized_score": v} for s, v in [(25, 60.0), (50, 100.0), (75, 100.0), (100, 90.0)]]
     assert shortlist(history, "controller", size=3) == [75, 50, 100]
     assert shortlist(history, "expert", size=1) == [50]  # unchanged for the locomotion levels
+
+
+def test_the_progress_term_is_weighted_by_progress_weight():
+    from otpipe.antmaze.controller import GoalReachingAnt
+
+    rewards = {}
+    for weight in (1.0, 5.0):
+        env = GoalReachingAnt(progress_weight=weight)
+        _, info = env.reset(seed=0)
+        xy = env.xy
+        place(
+            types.SimpleNamespace(unwrapped=env),
+            xy,
+            velocity=3.0 * (info["target"] - xy) / np.linalg.norm(info["target"] - xy),
+        )
+        _, reward, _, _, step = env.step(np.zeros(8))
+        rewards[weight] = reward - step["reward_survive"] - step["reward_ctrl"] - step["reward_contact"]
+        env.close()
+    assert rewards[1.0] > 1.0 and rewards[5.0] == pytest.approx(5.0 * rewards[1.0])

@@ -45,6 +45,7 @@ ENV_ID = "AntGoalReaching-v0"
 OBS_DIM, ACT_DIM = 29, 8  # the ant's 27-d state + the relative target; Ant's 8 torques
 MAX_EPISODE_STEPS = 1000  # D4RL's generator's `--max_episode_steps` default
 TARGET_RADIUS = (1.0, 10.0)  # D4RL's disk of radius 10, without the innermost metre
+PROGRESS_WEIGHT = 1.0  # the progress term's weight in the reward (Ant-v5's forward reward has 1)
 # D4RL's generator rescales the relative waypoint to this length before the policy sees it
 # ("normalize the norm of the relative goals to in-distribution values").
 GOAL_INPUT_NORM = 10.0
@@ -91,7 +92,7 @@ class GoalReachingAnt(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, **ant_kwargs):
+    def __init__(self, progress_weight: float = PROGRESS_WEIGHT, **ant_kwargs):
         from gymnasium.envs.mujoco.ant_v5 import AntEnv  # MuJoCo only when the env is made
 
         self.ant = AntEnv(
@@ -102,6 +103,7 @@ class GoalReachingAnt(gym.Env):
         self.action_space = self.ant.action_space
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
         self.target = np.zeros(2)
+        self.progress_weight = float(progress_weight)
 
     @property
     def xy(self) -> np.ndarray:
@@ -126,7 +128,7 @@ class GoalReachingAnt(gym.Env):
         xy_before = self.xy
         ant_obs, _, terminated, _, info = self.ant.step(action)
         progress = progress_reward(xy_before, ant_obs[:2], self.target, self.ant.dt)
-        reward = progress + info["reward_survive"] + info["reward_ctrl"] + info["reward_contact"]
+        reward = self.progress_weight * progress + info["reward_survive"] + info["reward_ctrl"] + info["reward_contact"]
         success = bool(goal_reached(ant_obs[:2], self.target))
         info = {**info, "reward_progress": progress, "success": success, "target": self.target.copy()}
         if success:
