@@ -100,9 +100,9 @@ def test_the_convergence_section_says_where_iql_on_true_rewards_reaches_the_beha
         if line.startswith("| ")
     }
     assert rows["hopper-medium"][1:] == ["50.0", "42.0", "47.0 at 20", "-", "**no**"]
-    assert rows["walker2d-medium"][1:] == ["50.0", "48.0", "51.0 at 10", "10", "yes"]
+    assert rows["walker2d-medium"][1:] == ["50.0", "48.0", "51.0 at 10", "10", "during training only"]
     assert rows["hopper-random"][-1] == "yes" and "halfcheetah-medium" not in rows
-    assert "reached it on 2 of 3 datasets" in text
+    assert "reached it on 1 of 3 datasets" in text
     assert "Does iql+true reach" in grid_markdown(RESULTS, load_published(), ["report-table1"])
 
 

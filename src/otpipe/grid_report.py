@@ -127,8 +127,9 @@ def convergence_markdown(cells: Sequence[Mapping], learner: str = RATIO[1]) -> s
 
     A learner that stays below the data it learns from is not converged, and a row where
     OT labels "beat" it tests nothing about the labels; this section says which rows do.
-    Reached: the seeds' final mean, or their mean at some evaluation during training, is
-    at least the behaviour score.
+    Reached: the seeds' final mean (the final evaluation's episodes) is at least the
+    behaviour score; "during training only" where only the seeds' mean at some evaluation
+    during training was (a few episodes each: noisier, and not the policy the table scores).
     """
     rows = []
     for cell in cells:
@@ -140,7 +141,10 @@ def convergence_markdown(cells: Sequence[Mapping], learner: str = RATIO[1]) -> s
         curve = mean_curve(result.get("curves") or {})
         first = next((step for step, score in curve if score >= behaviour), None)
         best = max(curve, key=lambda point: point[1], default=None)
-        reached = first is not None or (final is not None and final[0] >= behaviour)
+        if final is not None and final[0] >= behaviour:
+            reached = "yes"
+        else:
+            reached = "**no**" if first is None else "during training only"
         rows.append(
             [
                 cell["dataset"],
@@ -148,7 +152,7 @@ def convergence_markdown(cells: Sequence[Mapping], learner: str = RATIO[1]) -> s
                 "-" if final is None else f"{final[0]:.1f}",
                 "-" if best is None else f"{best[1]:.1f} at {best[0]:,}",
                 "-" if first is None else f"{first:,}",
-                "yes" if reached else "**no**",
+                reached,
             ]
         )
     if not rows:
@@ -157,9 +161,9 @@ def convergence_markdown(cells: Sequence[Mapping], learner: str = RATIO[1]) -> s
     lines = [
         f"#### Does {learner} reach the dataset's behaviour score?",
         "",
-        f"{learner} reached it on {reached} of {len(rows)} datasets. Where it does not, it has not learnt, at "
-        "this budget, even what its data already does, and that row's comparison of labels against true "
-        "rewards says nothing.",
+        f"{learner}'s final score reached it on {reached} of {len(rows)} datasets. Where it does not, it has "
+        "not learnt, at this budget, even what its data already does, and that row's comparison of labels "
+        "against true rewards says nothing.",
         "",
         "| dataset | behaviour | final (mean of seeds) | best evaluation during training (at updates) "
         "| first evaluation at or above behaviour (updates) | reached |",
