@@ -201,6 +201,10 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     failed = [(c["dataset"], name, r["error"]) for c in cells for name, r in c["methods"].items() if r.get("error")]
     if failed:
         parts += ["#### Failed cells", ""] + [f"- {d} {m}: {e}" for d, m, e in failed] + [""]
+    failed_datasets = results.get("failed_datasets") or []
+    if failed_datasets:
+        parts += ["#### Datasets that failed before training (no cells)", ""]
+        parts += [f"- {f['dataset']}: {f['error']}" for f in failed_datasets] + [""]
     return "\n".join(parts)
 
 

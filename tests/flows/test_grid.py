@@ -98,3 +98,24 @@ def test_grid_runs_every_cell_reports_and_resumes_from_its_cache(prefect_harness
     ]
     assert report.is_file() and Path(again["report"]) != report
     assert json.loads(Path(again["report"]).with_name("results.json").read_text())["grid"] == "tiny-grid"
+
+
+def test_a_dataset_that_cannot_be_read_costs_its_own_row_only(prefect_harness, grid_config, tmp_path, isolated_home):
+    from flows.grid import benchmark_grid
+
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "dataset.json").write_text('{"name": "half a file"')  # truncated
+    datasets = [
+        {"name": "hopper-random", "make": "hopper-random", "transitions": 800},
+        {"name": "mine", "path": str(broken)},
+    ]
+    overrides = {"datasets": datasets, "pipeline.methods": [{"labeller": "true"}], "pipeline.seeds": [0]}
+    out = benchmark_grid(str(grid_config), overrides)
+    results = out["results"]
+    assert [c["dataset"] for c in results["cells"]] == ["hopper-random"]
+    assert len(results["cells"][0]["methods"]["iql+true"]["scores"]) == 1
+    [failed] = results["failed_datasets"]
+    assert failed["dataset"] == "mine" and "dataset.json" in failed["error"]
+    text = Path(out["report"]).read_text()
+    assert "Datasets that failed before training" in text and "- mine: " in text

@@ -5,7 +5,9 @@ cached tasks, so a cell label-and-train already computed is a cache hit); then a
 trainings of all datasets are submitted together to the configured runner, the
 seeds of each training in one compiled program.  An interrupted grid resumes where it
 stopped: finished steps are cached, unfinished trainings continue from their
-checkpoints.  A failed cell is reported as failed; the others go on.
+checkpoints.  A failed cell is reported as failed; the others go on; a dataset that
+cannot be made or labelled (an AntMaze one before its controller is shipped, a broken
+folder) is reported with its error and its row left out.
 
 MLflow: a parent run per grid run, a nested run per dataset, per method, per seed.
 The report (tables, figure, score curves, results.json) goes to a report folder of
@@ -63,13 +65,19 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
     )
     try:
         t0 = time.time()
-        prepared = []
+        prepared, failed_datasets = [], []
         for spec, cfg in grid.cells():
-            dataset = dataset_step(cfg)
-            print(
-                f"{spec.name}: dataset ready ({read_meta(dataset).transitions:,} transitions); experts and labels next"
-            )
-            prepared.append((spec, cfg, dataset, prepare_methods(cfg, dataset, name_prefix=f"{spec.name}/")))
+            try:
+                dataset = dataset_step(cfg)
+                print(
+                    f"{spec.name}: dataset ready ({read_meta(dataset).transitions:,} transitions); "
+                    "experts and labels next"
+                )
+                prepared.append((spec, cfg, dataset, prepare_methods(cfg, dataset, name_prefix=f"{spec.name}/")))
+            except Exception as exc:  # a dataset that cannot be made or labelled costs its own row only
+                error = f"{type(exc).__name__}: {exc}"
+                print(f"{spec.name}: failed before training, its cells are left out: {error}")
+                failed_datasets.append({"dataset": spec.name, "error": error})
         jobs = [job for *_, planned in prepared for job, _ in planned]
         print(f"{len(jobs)} trainings submitted ({time.time() - t0:.0f} s of data and labels)")
         outcomes = iter(run_trainings(jobs, grid.runner, fail_fast=False))
@@ -85,6 +93,7 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
             "commit": code_tags().get("mlflow.source.git.commit"),
             "tables": list(grid.tables),
             "cells": [],
+            "failed_datasets": failed_datasets,
         }
         for spec, cfg, dataset, planned in prepared:
             meta, behaviour = read_meta(dataset), behaviour_score(dataset)
