@@ -7,6 +7,7 @@ from otpipe.agents.behaviour import shortlist
 from otpipe.antmaze.controller import (
     ENV_ID,
     GOAL_INPUT_NORM,
+    PROGRESS_WEIGHT,
     TARGET_RADIUS,
     controller_input,
     heading,
@@ -87,7 +88,7 @@ def test_walking_toward_the_target_is_rewarded_and_away_from_it_is_not(env):
     _, toward, _, _, step_info = env.step(np.zeros(8))
     assert step_info["reward_progress"] > 1.0
     assert toward == pytest.approx(
-        step_info["reward_progress"]
+        PROGRESS_WEIGHT * step_info["reward_progress"]
         + step_info["reward_survive"]
         + step_info["reward_ctrl"]
         + step_info["reward_contact"]

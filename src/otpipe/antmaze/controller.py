@@ -18,7 +18,8 @@ AntGoalReaching-v0` trains it with the project's SAC like any other env:
   quaternion before any step pays. In its own frame "the target is ahead" is one gait
   whichever way the ant faces;
 - the reward is Ant-v5's own with its forward velocity replaced by the velocity toward the
-  target (progress, m/s), plus its healthy reward and control and contact costs. D4RL's was
+  target (progress, m/s) weighted by `PROGRESS_WEIGHT` (5), plus its healthy reward and
+  control and contact costs. D4RL's was
   the negative distance; with Ant-v5's unhealthy termination an all-negative reward makes
   falling over the quickest way to stop losing reward, and the generator always asks for a
   target 10 m away (`controller_input`), i.e. for a heading to walk at speed, which is what
@@ -45,7 +46,12 @@ ENV_ID = "AntGoalReaching-v0"
 OBS_DIM, ACT_DIM = 29, 8  # the ant's 27-d state + the relative target; Ant's 8 torques
 MAX_EPISODE_STEPS = 1000  # D4RL's generator's `--max_episode_steps` default
 TARGET_RADIUS = (1.0, 10.0)  # D4RL's disk of radius 10, without the innermost metre
-PROGRESS_WEIGHT = 1.0  # the progress term's weight in the reward (Ant-v5's forward reward has 1)
+# The progress term's weight in the reward. Ant-v5's forward reward has 1, and with 1 here
+# SAC kept to standing (the healthy reward, little control cost): walking at 1 m/s pays
+# about what its control cost takes. With 5 it walked to its targets: 0.06 m/s toward them
+# and a first success rate of 20 % at 125k steps, where weight 1 had 0.016 m/s and none at
+# 225k (docs/methods.md#antmaze-data-generation).
+PROGRESS_WEIGHT = 5.0
 # D4RL's generator rescales the relative waypoint to this length before the policy sees it
 # ("normalize the norm of the relative goals to in-distribution values").
 GOAL_INPUT_NORM = 10.0
