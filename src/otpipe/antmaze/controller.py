@@ -12,11 +12,11 @@ AntGoalReaching-v0` trains it with the project's SAC like any other env:
   reached where the ant stands;
 - the observation (29 values) is the ant's 27-d state (qpos[2:15], qvel[:14]: no x, y) and
   the target relative to the torso, turned into the torso's heading frame (x ahead, y to
-  its left). D4RL's goal-reaching env gave it in the world frame; with that input otpipe's
-  SAC learnt to stand still (250k steps: 0.007 m/s toward its targets, no target reached),
-  since a world-frame target asks the policy to work out its own heading from the torso's
-  quaternion before any step pays. In its own frame "the target is ahead" is one gait
-  whichever way the ant faces;
+  its left). D4RL's goal-reaching env gave it in the world frame, which asks the policy to
+  work out its own heading from the torso's quaternion; in its own frame "the target is
+  ahead" is one gait whichever way the ant faces. (What made SAC walk was the reward's
+  weight, below: with weight 1 it stood still with either frame; weight 5 was run with
+  this frame only.);
 - the reward is Ant-v5's own with its forward velocity replaced by the velocity toward the
   target (progress, m/s) weighted by `PROGRESS_WEIGHT` (5), plus its healthy reward and
   control and contact costs. D4RL's was
