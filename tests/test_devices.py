@@ -22,3 +22,22 @@ def test_cpu_cores_become_devices_unless_set_or_too_late():
     assert devices_seen(env) == (["True", str(cores), "False"] if cores > 1 else ["False", "1", "False"])
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=3"  # the user's setting wins
     assert devices_seen(env) == ["False", "3", "False"]
+
+
+def test_compiled_programs_are_dropped_only_when_the_process_is_short_of_mappings(monkeypatch):
+    import jax
+    import jax.numpy as jnp
+
+    from otpipe import devices
+
+    f = jax.jit(lambda x: jnp.tanh(x).sum())
+    for n in range(1, 101):  # a hundred programs, a few mappings each
+        f(jnp.ones(n))
+    used, limit = devices.memory_mappings()
+    assert 0 < used < limit
+    assert not devices.release_compiled_programs()  # far from the limit: kept
+    assert f._cache_size() >= 100
+    assert devices.release_compiled_programs(fraction=used / limit / 2)  # past the line: dropped
+    assert f._cache_size() == 0 and devices.memory_mappings()[0] < used
+    monkeypatch.setattr(devices, "MAP_COUNT_LIMIT_FILE", "/nonexistent")
+    assert devices.memory_mappings() is None and not devices.release_compiled_programs(fraction=0.0)

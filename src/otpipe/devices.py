@@ -34,3 +34,35 @@ def use_cpu_cores_as_devices() -> bool:
         return False
     os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={cpu_cores()}".strip()
     return True
+
+
+# A compiled XLA:CPU program holds a few memory mappings of machine code (about 4.4 each,
+# measured), and Linux allows a process `vm.max_map_count` of them (65530 by default).
+# One OT labelling compiles a program per pair of padded lengths, thousands on a dataset
+# of many episode lengths with 10 experts, and JAX keeps them all; a grid that labelled
+# dataset after dataset in one process crashed at hopper-medium-expert (LLVM "Cannot
+# allocate memory", then a segfault).
+MAP_COUNT_LIMIT_FILE = "/proc/sys/vm/max_map_count"
+
+
+def memory_mappings() -> tuple[int, int] | None:
+    """(this process's memory mappings, the kernel's limit), or None where it cannot tell."""
+    try:
+        with open("/proc/self/maps", "rb") as maps:
+            used = sum(1 for _ in maps)
+        with open(MAP_COUNT_LIMIT_FILE) as limit:
+            return used, int(limit.read())
+    except (OSError, ValueError):
+        return None
+
+
+def release_compiled_programs(fraction: float = 0.5) -> bool:
+    """Drop JAX's compiled programs once the process holds `fraction` of its allowed
+    memory mappings; the next call of each function compiles it again. True if dropped."""
+    counts = memory_mappings()
+    if counts is None or counts[0] < fraction * counts[1] or "jax" not in sys.modules:
+        return False
+    import jax
+
+    jax.clear_caches()
+    return True

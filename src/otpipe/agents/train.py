@@ -39,6 +39,7 @@ from otpipe.agents.loop import StackRun, default_fused, default_stacked, train_s
 # check_labeller and training_data live in the registry; the flows import them from here.
 from otpipe.agents.registry import LEARNERS, check_labeller, make_learner, training_data  # noqa: F401
 from otpipe.data.schema import META_FILE, read_dataset
+from otpipe.devices import release_compiled_programs
 from otpipe.evaluation import EvalResult, default_eval_episodes, evaluate
 from otpipe.io import file_sha256, write_text_atomic
 from otpipe.nn.numpy_policy import NumpyPolicy, load_actor
@@ -186,6 +187,7 @@ def _train_runs(
         info = {"wall_s": now - t_start, "train_s": now - t_train, "stacked_with": group, "fused": fused}
         for seed in group:
             summaries[seed] = _write_run(run_dirs[seed], learner, dataset, experts, result, seed, steps, info)
+    release_compiled_programs()  # a process training run after run (a grid) keeps every program otherwise
     return summaries
 
 

@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 from otpipe.data.experts import ExpertSpec, select_experts
 from otpipe.data.quality import label_statistics
 from otpipe.data.schema import Dataset, read_dataset, read_shard, shard_paths, write_dataset
+from otpipe.devices import release_compiled_programs
 from otpipe.io import atomic_path, check_target
 from otpipe.labelling.registry import get_labeller, labelled_table, labeller_config
 from otpipe.params import config_fields
@@ -67,6 +68,7 @@ def label_shard(dataset: str | Path, shard: str | Path | None, experts: Dataset,
     table = pa.table(
         {"episode_id": part.table.column("episode_id"), "step": part.table.column("step"), "reward": rewards}
     )
+    release_compiled_programs()  # a process labelling shard after shard would run out of mappings
     # The report rides in the table's metadata, so a shard's one file is complete or absent.
     return table.replace_schema_metadata({INFO_KEY: json.dumps(labels.info)})
 
