@@ -342,7 +342,7 @@ def train_cmd(
 @app.command("evaluate")
 def evaluate_cmd(
     run_dir: Path,
-    episodes: Optional[int] = typer.Option(None, min=1, help="default: 10 for locomotion, 100 for AntMaze"),
+    episodes: Optional[int] = typer.Option(None, help="default: 10 for locomotion, 100 for AntMaze"),
     seed: int = typer.Option(0),
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:

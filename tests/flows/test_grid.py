@@ -73,11 +73,14 @@ def test_grid_runs_every_cell_reports_and_resumes_from_its_cache(prefect_harness
     report = Path(out["report"])
     text = report.read_text()
     assert "Table 1, locomotion" in text and "iql+ot (published)" in text and "tiny: 40 updates" in text
-    [hopper_row] = [line for line in text.splitlines() if line.startswith("| hopper-random |")]
+    table1 = text.split("#### Table 1")[1].split("####")[0].splitlines()
+    [hopper_row] = [line for line in table1 if line.startswith("| hopper-random |")]
     assert (
         "± " in hopper_row and "(2)" in hopper_row and "72.2" in hopper_row and "65.9" in hopper_row
     )  # beside the published
-    assert not any(line.startswith("| walker2d-random |") for line in text.splitlines())  # no published row
+    assert not any(line.startswith("| walker2d-random |") for line in table1)  # no published row
+    convergence = text.split("#### Does iql+true reach")[1].split("####")[0]
+    assert "| hopper-random |" in convergence and "| walker2d-random |" in convergence
     assert {p.name for p in report.parent.iterdir()} >= {"report.md", "results.json", "scores.png", "curves.png"}
     assert (report.parent.parent / "latest").resolve() == report.parent.resolve()
 

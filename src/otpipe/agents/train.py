@@ -302,4 +302,4 @@ def evaluate_run(run: str | Path, episodes: int | None = None, seed: int = 0) ->
     `episodes` episodes (default: its family's, 10 locomotion, 100 AntMaze)."""
     policy = load_policy(run)
     env_id = policy.metadata["env_id"]
-    return evaluate(env_id, policy.mean_action, episodes or default_eval_episodes(env_id), seed)
+    return evaluate(env_id, policy.mean_action, default_eval_episodes(env_id) if episodes is None else episodes, seed)
