@@ -45,7 +45,7 @@ ENV_ID = "AntGoalReaching-v0"
 OBS_DIM, ACT_DIM = 29, 8  # the ant's 27-d state + the relative target; Ant's 8 torques
 MAX_EPISODE_STEPS = 1000  # D4RL's generator's `--max_episode_steps` default
 TARGET_RADIUS = (1.0, 10.0)  # D4RL's disk of radius 10, without the innermost metre
-PROGRESS_WEIGHT = 1.0  # the progress term's weight in the reward (Ant-v5's forward reward has 1)
+PROGRESS_WEIGHT = 5.0  # the progress term's weight in the reward: walking toward the target must pay more than standing
 # D4RL's generator rescales the relative waypoint to this length before the policy sees it
 # ("normalize the norm of the relative goals to in-distribution values").
 GOAL_INPUT_NORM = 10.0
