@@ -181,8 +181,9 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     parts += _runs_markdown(results)
     parts += [
         "Cells: otpipe's normalized score, mean ± std over seeds (number of seeds), beside the published "
-        "number. `behaviour`: the dataset's own mean normalized episode score. Totals add the datasets "
-        "where both otpipe's and the published number exist.",
+        "number. `behaviour`: the dataset's own mean normalized episode score (AntMaze: the percentage of "
+        "its collector episodes that reached the evaluation goal). Totals add the datasets where both "
+        "otpipe's and the published number exist.",
         "",
     ]
     convergence = convergence_markdown(cells)

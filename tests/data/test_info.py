@@ -1,5 +1,6 @@
 """Dataset summaries: `otpipe data info` and the flow's behaviour score."""
 
+import numpy as np
 import pytest
 
 from otpipe.data.info import behaviour_score, dataset_info
@@ -43,3 +44,18 @@ def test_a_labelled_dataset_reports_true_returns_and_labels_apart(make_dataset, 
     assert info["labels"]["labeller"] == "seabo" and info["labels"]["return"] != plain["returns"]
     assert plain["labels"] is None
     assert behaviour_score(labelled) == behaviour_score(source)  # from the true rewards, not the labels
+
+
+@pytest.mark.parametrize("recorded", [True, False])
+def test_a_goal_reaching_datasets_behaviour_score_is_its_collectors_success_rate(tmp_path, recorded):
+    """AntMaze data ends an episode at every step at the goal: one-step episodes of return 1
+    would make the mean return ~100 however seldom the collector got there."""
+    from otpipe.data.schema import DatasetMeta, make_table, write_dataset
+
+    cols = random_transitions((20, 1, 1, 1), 29, 8, 0, True)  # a walk to the goal, then three steps on it
+    cols["reward"] = cols["terminal"].astype(np.float32)
+    source = {"goal_reaching": {"collector_episodes": 4, "reached_eval_goal": 0.25}} if recorded else {}
+    meta = DatasetMeta("antmaze-umaze", "AntMaze_UMaze-v5", 29, 8, ref_min_score=0.0, ref_max_score=1.0, source=source)
+    path = write_dataset(tmp_path / "maze", make_table(**cols), meta).path
+    assert dataset_info(path)["normalized_returns"]["mean"] == pytest.approx(100.0)  # what the score must not be
+    assert behaviour_score(path) == (pytest.approx(25.0) if recorded else None)

@@ -13,7 +13,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from otpipe.data.schema import Dataset, read_dataset, read_meta, read_parquet, shard_paths
-from otpipe.envs import normalized_score
+from otpipe.envs import env_family, normalized_score
 
 
 def dataset_info(path: str | Path) -> dict:
@@ -80,8 +80,15 @@ def _true_reward_column(dataset: Dataset) -> str | None:
 
 
 def behaviour_score(path: str | Path) -> float | None:
-    """The dataset's mean normalized episode return, None without rewards or the
-    environment's reference scores.
+    """The dataset's own score on the scale its policies are scored on: the mean normalized
+    episode return, or for a goal-reaching dataset (AntMaze) its success rate x 100; None
+    without rewards or the environment's reference scores.
+
+    A goal-reaching dataset's success rate is the fraction of its collector episodes that
+    reached the evaluation goal, which generated data records (`goal_reaching`). Its
+    contract episodes cannot give it: they end at every goal-reaching step (D4RL's
+    terminals), so most of them are one step at the goal, and their mean return is near 1
+    whatever the collector did. Without the record (an imported file) it is None.
 
     Reads the two columns it needs, not the dataset: the flow asks on every run,
     cached or not, of a dataset its preparing task has validated already.
@@ -89,6 +96,9 @@ def behaviour_score(path: str | Path) -> float | None:
     meta = read_meta(path)
     if meta.ref_min_score is None or meta.ref_max_score is None:
         return None
+    if env_family(meta.env_id) == "antmaze":  # scored by success (custom envs are locomotion's)
+        reaching = meta.source.get("goal_reaching") or {}
+        return 100.0 * reaching["reached_eval_goal"] if "reached_eval_goal" in reaching else None
     column = "true_reward" if meta.labeller else "reward"
     shards = shard_paths(path)
     if column not in pq.read_schema(shards[0]).names:
