@@ -431,7 +431,7 @@ def grid_report_cmd(
     config: Optional[Path] = typer.Option(None, help="the grid config, to list the datasets not run yet"),
 ) -> None:
     """One report from several runs of a grid (a grid too long for one sitting, run a few
-    datasets at a time from the same commit: `otpipe grid CONFIG --set datasets=[...]`)."""
+    datasets at a time: `otpipe grid CONFIG --set 'only=[hopper-medium]'`)."""
     from otpipe.grid_report import merge_results, write_grid_report
 
     with user_errors():

@@ -361,12 +361,16 @@ class GridConfig(Strict):
     `optional_methods` join `pipeline.methods` with `include_optional`.  `tables` are
     the published tables (ids in `otpipe/published.yaml`) the report renders in their
     layout, otpipe's cells beside the published ones; `budget` says in words what the
-    grid's budget is and why (it goes into the report).
+    grid's budget is and why (it goes into the report).  `only` names the datasets to run
+    this time, a part of a grid too long for one sitting (`--set 'only=[hopper-medium]'`),
+    each with its own overrides as the config gives them; the parts' results are merged
+    by `otpipe grid-report`.
     """
 
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     budget: str = ""
     datasets: list[GridDataset] = Field(min_length=1)
+    only: list[str] = Field(default_factory=list)
     pipeline: dict[str, Any] = Field(default_factory=dict)
     optional_methods: list[MethodConfig] = Field(default_factory=list)
     include_optional: bool = False
@@ -381,8 +385,13 @@ class GridConfig(Strict):
             raise ValueError(f"datasets: {names} repeats a name")
         if {"name", "dataset"} & set(self.pipeline):
             raise ValueError("pipeline: give the datasets under `datasets`, not `name` or `dataset`")
+        unknown = [name for name in self.only if name not in names]
+        if unknown:
+            raise ValueError(f"only: {unknown[0]!r} is not one of the grid's datasets {names}")
         cells = []
         for i, d in enumerate(self.datasets):
+            if self.only and d.name not in self.only:
+                continue
             data = dict(self.pipeline)
             if self.include_optional:
                 data["methods"] = list(data.get("methods", [])) + [

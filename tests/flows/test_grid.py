@@ -54,6 +54,11 @@ def test_grid_config_expands_into_one_pipeline_per_dataset(grid_config):
         load_grid(grid_config, {"pipeline.labellers.ot.alpha": "big"})
     with pytest.raises(ValueError, match="tables: 'table-9'"):
         load_grid(grid_config, {"tables": ["table-9"]})
+    # a part of the grid: its datasets with the config's own overrides, an unknown name refused
+    ((part, part_cfg),) = load_grid(grid_config, {"only": ["walker2d-random"]}).cells()
+    assert part.name == "walker2d-random" and part_cfg.steps == 20
+    with pytest.raises(ValueError, match=r"only: 'walker2d-medium' is not one of the grid's datasets"):
+        load_grid(grid_config, {"only": ["walker2d-medium"]})
 
 
 def test_grid_runs_every_cell_reports_and_resumes_from_its_cache(prefect_harness, grid_config, isolated_home):
