@@ -1,6 +1,10 @@
 """The shipped behaviour policies: loadable, within their targets, reproducible."""
 
 import json
+import os
+import platform
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -29,7 +33,8 @@ def test_record_meets_target_and_replays(name):
     assert record["command"].startswith("otpipe policy train")
     policy = policies.load(name)
     assert policy.metadata["env_id"] == record["env_id"]
-    # The first two evaluation episodes replay exactly: the record is this file's.
+    # The first two evaluation episodes replay exactly, in any process on any CPU (see the test
+    # below): the record is this file's.
     replay = evaluate(record["env_id"], policy.mean_action, 2, seed=evaluation["seed"])
     np.testing.assert_allclose(replay.returns, evaluation["returns"][:2], rtol=1e-6)
 
@@ -52,3 +57,28 @@ def test_policy_list_shows_every_shipped_policy():
     assert result.exit_code == 0, result.output
     for name in SHIPPED:
         assert name in result.output
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="OpenBLAS's x86 kernel names")
+def test_actions_are_the_same_bits_whichever_blas_kernel_computes_them():
+    """OpenBLAS picks its matmul kernel by CPU (and a fresh-clone test run got another one
+    than a script on the same machine): float32 sums in another order moved a shipped
+    walker2d policy's rollout from a return of 3364 to 1081. The policy's actions must not
+    depend on it (`NumpyPolicy._forward`)."""
+    script = (
+        "import hashlib, numpy as np; from otpipe import policies; "
+        "pol = policies.load('walker2d-medium'); "
+        "obs = np.random.default_rng(1).normal(size=(300, 17)).astype(np.float32); "
+        "print(hashlib.sha256(b''.join(pol.mean_action(o).tobytes() for o in obs)).hexdigest())"
+    )
+    digests = {
+        core: subprocess.run(
+            [sys.executable, "-c", script],
+            env={**os.environ, "OPENBLAS_CORETYPE": core},
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        for core in ("Prescott", "Haswell")  # SSE3 and AVX2 kernels: both run on any x86-64 CPU of today
+    }
+    assert len(set(digests.values())) == 1, digests

@@ -37,6 +37,10 @@ class NumpyPolicy:
     obs_std: np.ndarray | None = None
     metadata: dict = dataclasses.field(default_factory=dict)
     deterministic: bool = False  # the net outputs the pre-tanh action itself (no log-std)
+    _layers64: list[tuple[np.ndarray, np.ndarray]] = dataclasses.field(init=False, repr=False, default_factory=list)
+
+    def __post_init__(self):
+        self._layers64 = [(np.asarray(w, np.float64), np.asarray(b, np.float64)) for w, b in self.layers]
 
     @classmethod
     def from_params(cls, params: dict, act_dim: int, squash: bool, **kwargs) -> "NumpyPolicy":
@@ -58,12 +62,21 @@ class NumpyPolicy:
         return policy
 
     def _forward(self, obs: np.ndarray):
+        # Float32 values throughout, but every sum and every tanh or exp is taken in float64
+        # and rounded to float32. A float32 matmul's last bit follows its summation order,
+        # which OpenBLAS picks with its kernel by the CPU (and a fresh-clone pytest run here
+        # got another kernel's numbers than a script on the same machine); the float32
+        # rounding of a float64 sum is the same for every order (barring a sum within 1e-16
+        # of a rounding boundary), so a rollout replays whichever kernel runs it. Without
+        # this the contacts amplified the last bit into a fall: a walker2d-medium episode's
+        # return 3364 under one kernel, 1081 under another. Elementwise float32 arithmetic
+        # is exactly rounded everywhere and needs nothing.
         x = np.asarray(obs, np.float32)
         if self.obs_mean is not None:
             x = (x - self.obs_mean) / self.obs_std
-        for i, (w, b) in enumerate(self.layers):
-            x = x @ w + b
-            if i < len(self.layers) - 1:
+        for i, (w, b) in enumerate(self._layers64):
+            x = (x.astype(np.float64) @ w + b).astype(np.float32)
+            if i < len(self._layers64) - 1:
                 np.maximum(x, 0.0, out=x)
         if self.deterministic:
             return x, None
@@ -75,17 +88,28 @@ class NumpyPolicy:
 
     def mean_action(self, obs: np.ndarray) -> np.ndarray:
         mean, _ = self._forward(obs)
-        return np.tanh(mean)
+        return _tanh(mean)
 
     def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         mean, log_std = self._forward(obs)
         if log_std is None:  # a deterministic policy's sample is its action
-            return np.tanh(mean)
+            return _tanh(mean)
+        noise = _exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32)
         if self.squash:
-            return np.tanh(mean + np.exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32))
-        return np.clip(np.tanh(mean) + np.exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32), -1, 1)
+            return _tanh(mean + noise)
+        return np.clip(_tanh(mean) + noise, -1, 1)
 
     __call__ = mean_action
+
+
+def _tanh(x: np.ndarray) -> np.ndarray:
+    """float32 tanh that every CPU computes alike: NumPy's float32 tanh and exp are
+    vectorised per instruction set and may differ in the last bit (see `_forward`)."""
+    return np.tanh(x.astype(np.float64)).astype(np.float32)
+
+
+def _exp(x: np.ndarray) -> np.ndarray:
+    return np.exp(x.astype(np.float64)).astype(np.float32)
 
 
 def load_actor(path: str | Path, kinds: tuple[str, ...] | None = None) -> NumpyPolicy:
