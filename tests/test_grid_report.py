@@ -148,13 +148,30 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
 
 @pytest.mark.parametrize(
     "change, message",
-    [({"grid": "other"}, "grid 'other' is not a.json's 'g'"), ({}, "is in a.json too")],
+    [({"grid": "other"}, "grid 'other' is not a.json's 'g'"), ({}, "method 'iql\\+true' is in a.json too")],
 )
 def test_runs_of_other_grids_or_the_same_dataset_twice_are_refused(change, message):
     one = part("d", "c", cell("hopper-medium-v2", iql_true=ok(1.0)))
     other = {**one, **change} if change else one
     with pytest.raises(ValueError, match=message):
         merge_results([one, other], ["a.json", "b.json"])
+
+
+def test_a_row_may_take_its_methods_from_several_runs_of_the_same_data():
+    iql = part(
+        "d1", "c1", cell("hopper-medium-v2", iql_true=ok(60.0, 70.0)), cell("walker2d-medium-v2", iql_true=ok(1.0))
+    )
+    dice = part("d2", "c2", cell("hopper-medium-v2", demodice_none=ok(50.0, 52.0)))
+    merged = merge_results([iql, dice], ["a.json", "b.json"])
+    assert [c["dataset"] for c in merged["cells"]] == ["hopper-medium", "walker2d-medium"]
+    assert set(merged["cells"][0]["methods"]) == {"iql+true", "demodice+none"}
+    assert [p["datasets"] for p in merged["parts"]] == [["hopper-medium", "walker2d-medium"], ["hopper-medium"]]
+    assert set(iql["cells"][0]["methods"]) == {"iql+true"}  # the parts are not changed
+    other_data = part("d2", "c2", {**cell("hopper-medium-v2", demodice_none=ok(50.0)), "behaviour": 48.0})
+    with pytest.raises(
+        ValueError, match="b.json: dataset 'hopper-medium' has behaviour 48.0, another run gave it 50.0"
+    ):
+        merge_results([iql, other_data], ["a.json", "b.json"])
 
 
 def test_grid_report_command_writes_the_merged_report(tmp_path):

@@ -243,33 +243,57 @@ def write_grid_report(results: dict, tables: Sequence[str], report_dir: Path) ->
     return files + ([curves] if curves else [])
 
 
+# What a dataset's row shares between the parts that give it methods: the same data (its
+# size and behaviour score, which a change of data moves) and the same budget.
+ROW_KEYS = ("published_as", "transitions", "episodes", "behaviour", "steps", "seeds")
+
+
 def merge_results(parts: Sequence[Mapping], names: Sequence[str] | None = None) -> dict:
     """One grid's results from several runs of it, each over some of its datasets (a grid
-    too long for one sitting, run a few datasets at a time from the same commit).
+    too long for one sitting, run a few datasets at a time).
 
-    The runs must be of the same grid and cover each dataset once; the merged record
-    keeps, per run, its date, commit, wall time, run ids and budget (`parts`: a later run
-    may give its datasets more updates, which its budget text and its cells' `steps` say).
+    The runs must be of the same grid. A dataset may come from several runs if each gives
+    it other methods (a method too slow for its dataset's sitting runs in a later one) and
+    they agree on its data and budget (`ROW_KEYS`); a method twice is refused. The merged
+    record keeps, per run, its date, commit, wall time, run ids, budget and datasets
+    (`parts`: a later run may give its datasets more updates, which its budget text and
+    its cells' `steps` say).
     """
     if not parts:
         raise ValueError("no results to merge")
     names = list(names or [f"results {i + 1}" for i in range(len(parts))])
     first = parts[0]
-    seen: dict[str, str] = {}
+    rows: dict[str, dict] = {}
+    seen: dict[tuple[str, str], str] = {}
     for name, part in zip(names, parts):
         if part.get("grid") != first.get("grid"):
             raise ValueError(f"{name}: grid {part.get('grid')!r} is not {names[0]}'s {first.get('grid')!r}")
         for cell in part["cells"]:
-            if cell["dataset"] in seen:
-                raise ValueError(f"{name}: dataset {cell['dataset']!r} is in {seen[cell['dataset']]} too")
-            seen[cell["dataset"]] = name
+            dataset = cell["dataset"]
+            for method in cell["methods"]:
+                if (dataset, method) in seen:
+                    raise ValueError(
+                        f"{name}: dataset {dataset!r}, method {method!r} is in {seen[dataset, method]} too"
+                    )
+                seen[dataset, method] = name
+            if dataset not in rows:
+                rows[dataset] = {**cell, "methods": dict(cell["methods"])}
+                continue
+            row = rows[dataset]
+            for key in ROW_KEYS:
+                if row.get(key) != cell.get(key):
+                    raise ValueError(
+                        f"{name}: dataset {dataset!r} has {key} {cell.get(key)!r}, another run gave it "
+                        f"{row.get(key)!r}: the methods of one row must share its data and budget"
+                    )
+            row["methods"].update(cell["methods"])
     keys = ("date", "commit", "wall_s", "mlflow_run_id", "prefect_flow_run_id", "budget")
     budgets = list(dict.fromkeys(part.get("budget", "") for part in parts))
     return {
         "grid": first["grid"],
         "budget": "\n\n".join(budgets),
         "tables": first.get("tables", []),
-        "cells": [cell for part in parts for cell in part["cells"]],
+        "cells": list(rows.values()),
         "wall_s": sum(part.get("wall_s") or 0.0 for part in parts),
         "parts": [
             {"from": name, **{k: part.get(k) for k in keys}, "datasets": [c["dataset"] for c in part["cells"]]}
