@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 
 # Before anything imports `tasks` (which points Prefect's results at $OTPIPE_HOME):
 # the whole session writes under a temporary workspace, never the developer's.
 _SESSION_HOME = tempfile.mkdtemp(prefix="otpipe-tests-")
+atexit.register(shutil.rmtree, _SESSION_HOME, ignore_errors=True)  # a run leaves no workspace behind
 os.environ["OTPIPE_HOME"] = _SESSION_HOME
 os.environ["PREFECT_HOME"] = os.path.join(_SESSION_HOME, "prefect")
 os.environ["PREFECT_LOCAL_STORAGE_PATH"] = os.path.join(_SESSION_HOME, "prefect", "results")

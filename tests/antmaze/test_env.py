@@ -97,3 +97,13 @@ def test_without_termination_the_episode_goes_on_at_the_goal():
 def test_unknown_antmaze_ids_are_refused():
     with pytest.raises(ValueError, match="AntMaze_UMaze-v5"):
         make_antmaze("AntMaze_Open-v5")
+
+
+def test_making_an_env_leaves_no_maze_file_in_the_temporary_folder(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where gymnasium-robotics writes its MJCF
+    env = make_antmaze("AntMaze_UMaze-v5")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())  # the model was loaded before its file went
+    assert list(tmp_path.iterdir()) == []

@@ -34,6 +34,7 @@ import contextlib
 import dataclasses
 import functools
 import io
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -128,4 +129,7 @@ def make_antmaze(env_id: str, *, max_episode_steps: int | None = None, terminate
         continuing_task=True,  # the wrapper decides when an episode ends at the goal
         reset_target=False,  # one goal per episode, as D4RL evaluates
     )
+    # gymnasium-robotics writes the maze's MJCF to the temporary folder and never removes
+    # it (a file per env: a grid leaves thousands); the model is loaded from it already.
+    Path(inner.unwrapped.tmp_xml_file_path).unlink(missing_ok=True)
     return FlatAntMaze(inner, spec.maze, terminate_at_goal)
