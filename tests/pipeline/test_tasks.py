@@ -53,9 +53,10 @@ def sharded(make_dataset):
 # ---------------------------------------------------------------- data
 
 
-def test_prepare_dataset_writes_a_valid_dataset_once(isolated_home):
+def test_prepare_dataset_writes_a_valid_dataset_once(isolated_home, capsys):
     args = dict(make="hopper-random", transitions=300, seed=0, episodes_per_shard=5)
     out = Path(tasks.prepare_dataset.fn(**args))
+    assert "make hopper-random: 300/300 transitions" in capsys.readouterr().out  # the progress log's last line
     assert out.parent == isolated_home / "artifacts" / "prepare_dataset"
     ds = read_dataset(out)  # validates against the data contract
     assert (ds.meta.name, ds.meta.env_id, ds.meta.obs_dim, ds.meta.act_dim) == ("hopper-random", "Hopper-v5", 11, 3)
@@ -202,9 +203,9 @@ def test_progress_of_seeds_trained_one_at_a_time_counts_the_updates_of_all(monke
 
     monkeypatch.setattr(tasks, "LOG_EVERY", 10)
     monkeypatch.setattr(train, "default_stacked", lambda learner: False)
-    seen = []
-    monkeypatch.setattr(ProgressLog, "update", lambda self, done, note="": seen.append((done, self.total)))
     dataset = Path(tasks.prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
+    seen = []  # the training's progress only, not the data step's
+    monkeypatch.setattr(ProgressLog, "update", lambda self, done, note="": seen.append((done, self.total)))
     config = learner_config("iql", {"hidden": [32, 32], "batch_size": 32}, steps=20)
     tasks.train_policy.fn(dataset=dataset, experts=None, learner="iql", config=config, steps=20, seeds=[3, 5])
     assert seen == [(10, 40), (20, 40), (30, 40), (40, 40)]

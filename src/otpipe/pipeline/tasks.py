@@ -31,10 +31,26 @@ EVALUATION_FILE = "evaluation.json"
 @cached_step("prepare_dataset", code=["otpipe.data.generate"], task_run_name="make {make} ({transitions} transitions)")
 def prepare_dataset(out: Path, make: str, transitions: int | None, seed: int, episodes_per_shard: int) -> str:
     """Generate the named dataset (once per name, size, seed and code) and return its folder."""
-    from otpipe.data.generate import make_dataset
+    from otpipe.data.generate import default_transitions, make_dataset
+    from otpipe.pipeline.progress import ProgressLog
 
-    if not out.exists():
-        make_dataset(make, out, transitions=transitions, seed=seed, episodes_per_shard=episodes_per_shard)
+    if not out.exists():  # 1M AntMaze transitions take minutes: the log shows how far
+        progress = ProgressLog(f"make {make}", transitions or default_transitions(make), "transitions")
+        done = 0
+
+        def on_progress(n: int) -> None:
+            nonlocal done
+            done += n
+            progress.update(done)
+
+        make_dataset(
+            make,
+            out,
+            transitions=transitions,
+            seed=seed,
+            episodes_per_shard=episodes_per_shard,
+            on_progress=on_progress,
+        )
     return str(out)
 
 
