@@ -161,15 +161,23 @@ def load(path: str | os.PathLike, template: Any) -> Any:
             key = _key(p)
             if key not in names:
                 raise CheckpointError(path, f"checkpoint has no array {key!r}")
-            shape = tuple(f.get_slice(key).get_shape())
-            scalar_as_1 = shape == (1,) and np.shape(like) == ()  # scalars written as (1,) by otpipe 0.1.0
-            if shape != np.shape(like) and not scalar_as_1:
-                raise CheckpointError(path, f"array {key!r} has shape {shape}, expected {np.shape(like)}")
+            shape, (expected, dtype) = tuple(f.get_slice(key).get_shape()), _shape_and_dtype(like)
+            scalar_as_1 = shape == (1,) and expected == ()  # scalars written as (1,) by otpipe 0.1.0
+            if shape != expected and not scalar_as_1:
+                raise CheckpointError(path, f"array {key!r} has shape {shape}, expected {expected}")
             value = f.get_tensor(key)
             if scalar_as_1:
                 value = value.reshape(())
             if np.issubdtype(value.dtype, np.inexact) and not np.isfinite(value).all():
                 bad = int((~np.isfinite(value)).sum())
                 raise CheckpointError(path, f"array {key!r} has NaN or inf ({bad} of {value.size} values)")
-            restored.append(value.astype(np.asarray(like).dtype, copy=False))
+            restored.append(value.astype(dtype, copy=False))
     return jax.tree_util.tree_unflatten(treedef, restored)
+
+
+def _shape_and_dtype(like: Any) -> tuple[tuple[int, ...], np.dtype]:
+    """A template leaf's shape and dtype: an array, a number, or a `jax.ShapeDtypeStruct`
+    (what `jax.eval_shape` gives: a template without computing its values)."""
+    if hasattr(like, "shape") and hasattr(like, "dtype"):
+        return tuple(like.shape), np.dtype(like.dtype)
+    return np.shape(like), np.asarray(like).dtype

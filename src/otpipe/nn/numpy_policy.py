@@ -12,7 +12,9 @@ a policy file (parameters plus the metadata that says how to rebuild them).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -119,17 +121,23 @@ def load_actor(path: str | Path, kinds: tuple[str, ...] | None = None) -> NumpyP
     kind = meta.get("kind")
     if kind not in (kinds or POLICY_KINDS):
         raise ValueError(f"{path}: policy kind {kind!r} is not one of {sorted(kinds or POLICY_KINDS)}")
-    import jax  # only where a parameter template is needed
-
-    from otpipe.nn.networks import policy_network
-
-    net = policy_network(kind, meta["act_dim"], meta["hidden"])
-    template = net.init(jax.random.PRNGKey(0), np.zeros((1, meta["obs_dim"]), np.float32))["params"]
-    params = checkpoint.load(path, template)
+    params = checkpoint.load(path, _parameter_template(kind, meta["act_dim"], tuple(meta["hidden"]), meta["obs_dim"]))
     norm = {}
     if meta.get("obs_mean") is not None:
         norm = {key: np.asarray(meta[key], np.float32) for key in ("obs_mean", "obs_std")}
     return NumpyPolicy.of_kind(kind, params, metadata=meta, **norm)
+
+
+@functools.cache
+def _parameter_template(kind: str, act_dim: int, hidden: tuple[int, ...], obs_dim: int) -> Any:
+    """The actor's parameter shapes, traced, not computed: initialising the network
+    compiled dozens of small programs per file, and a medium-replay loads 50 snapshots."""
+    import jax  # only where a parameter template is needed
+
+    from otpipe.nn.networks import policy_network
+
+    net = policy_network(kind, act_dim, hidden)
+    return jax.eval_shape(net.init, jax.random.PRNGKey(0), np.zeros((1, obs_dim), np.float32))["params"]
 
 
 def load_sac_actor(path: str | Path) -> NumpyPolicy:
