@@ -273,3 +273,20 @@ def test_the_configs_choices_are_the_ones_the_labellers_implement():
         configs.OTConfig(cost="cosin")
     with pytest.raises(ValueError, match="threshold must be positive"):
         configs.OTConfig(threshold=0.0)
+
+
+def test_experts_of_several_lengths_share_one_compiled_program_per_episode_length():
+    """Experts padded to one bucket: programs grow with the episodes' length buckets only
+    (a program per pair of buckets made 10 AntMaze experts overflow a process's mappings)."""
+    import otpipe.labelling.ot as ot
+
+    experts = [walk(n, seed=300 + n) for n in (20, 70, 150)]  # buckets 32, 128, 192
+    episodes = [walk(n, seed=n) for n in (10, 12, 100)]  # buckets 16, 128
+    ot._solve_bucket.clear_cache()
+    result = quiet_label(episodes, experts)
+    assert ot._solve_bucket._cache_size() == 2
+    for i, episode in enumerate(episodes):  # padding the experts changed no reward
+        reference, chosen, sums = reference_rewards(episode, experts)
+        assert result.chosen_expert[i] == chosen
+        np.testing.assert_allclose(result.reward_sums[i], sums, rtol=1e-3)
+        assert_close(result.rewards[i], reference, what=f"episode {i}")

@@ -19,10 +19,13 @@ the solve converged; `ot_rewards` returns only the rewards and warns
 
 Shapes: episodes and experts are padded with zero-weight atoms to a few bucket lengths
 (powers of two up to `pad_multiple`, multiples of it above) so that jit compiles a few
-shapes only.  All episodes of one bucket are solved against all experts of one bucket
-in one compiled call (`_solve_bucket`), their episodes split over the local devices
-with `shard_map`; a shard of a dataset is labelled by as many calls as it has pairs
-of length buckets (usually one or two).
+shapes only.  The experts share one bucket, their longest's: a compiled program per
+pair of buckets made ten experts of eight lengths eight times the programs, more than
+a process may map (see `otpipe.devices`), at the price of solving short experts
+against padding.  All episodes of one bucket are solved against all experts in one
+compiled call (`_solve_bucket`), their episodes split over the local devices with
+`shard_map`; a shard of a dataset is labelled by as many calls as it has length
+buckets (usually one or two).
 """
 
 from __future__ import annotations
@@ -282,7 +285,7 @@ def _as_clouds(name: str, clouds: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 def _solve_all(episodes, experts, config: OTConfig, cost_fn: CostFn, solver):
     """Step costs and reports of every (episode, expert) pair, one compiled call per
-    pair of length buckets: `(step_costs[i][e], iterations, marginal_error, converged)`."""
+    episode length bucket: `(step_costs[i][e], iterations, marginal_error, converged)`."""
     shape = (len(episodes), len(experts))
     converged, iterations = np.zeros(shape, bool), np.zeros(shape, np.int64)
     marginal_error = np.zeros(shape, np.float64)
@@ -291,28 +294,21 @@ def _solve_all(episodes, experts, config: OTConfig, cost_fn: CostFn, solver):
     batch_size = config.batch_size or (1 if jax.default_backend() == "cpu" else 16)
     episode_buckets = _buckets(episodes, config.pad_multiple)
 
-    @functools.cache
-    def placed(n: int, size: int):
-        """Bucket n's episodes padded to `size` calls' worth, split over the devices (once per
-        shape, whichever expert bucket asks).  Filler repeats the first member, so a vmapped
-        group converges as fast as without it; shard_map takes its inputs as they lie."""
-        members = episode_buckets[n]
+    m = max(bucket_length(len(expert), config.pad_multiple) for expert in experts)
+    ys, bs = _stack_padded(experts, m)  # one expert bucket (the module's docstring says why)
+    for n, members in episode_buckets.items():
+        batch = max(1, min(batch_size, MAX_BATCH_ELEMENTS // (n * m), 1 << (len(members) - 1).bit_length()))
+        size = _call_size(len(members), batch, devices)
+        # Filler repeats the first member, so a vmapped group converges as fast as without
+        # it; shard_map takes its inputs as they lie.
         rows = np.concatenate([members, np.full(size - len(members), members[0])])
         xs, ws = _stack_padded([episodes[i] for i in rows], n)
-        return jax.device_put((xs, ws, np.arange(size) < len(members)), _split_over_devices())
-
-    for m, expert_ids in _buckets(experts, config.pad_multiple).items():
-        ys, bs = _stack_padded([experts[e] for e in expert_ids], m)
-        for n, members in episode_buckets.items():
-            batch = max(1, min(batch_size, MAX_BATCH_ELEMENTS // (n * m), 1 << (len(members) - 1).bit_length()))
-            xs, ws, valid = placed(n, _call_size(len(members), batch, devices))
-            outs = _solve_bucket(xs, ws, valid, ys, bs, config.epsilon, cost_fn=cost_fn, solver=solver, batch=batch)
-            costs, its, errs, convs = jax.device_get(outs)
-            for row, i in enumerate(members):
-                for col, e in enumerate(expert_ids):
-                    step_costs[i][e] = np.asarray(costs[row, col, : len(episodes[i])], np.float32)
-                    iterations[i, e], marginal_error[i, e] = its[row, col], errs[row, col]
-                    converged[i, e] = convs[row, col]
+        xs, ws, valid = jax.device_put((xs, ws, np.arange(size) < len(members)), _split_over_devices())
+        outs = _solve_bucket(xs, ws, valid, ys, bs, config.epsilon, cost_fn=cost_fn, solver=solver, batch=batch)
+        costs, its, errs, convs = jax.device_get(outs)
+        for row, i in enumerate(members):
+            step_costs[i] = [np.asarray(costs[row, e, : len(episodes[i])], np.float32) for e in range(len(experts))]
+            iterations[i], marginal_error[i], converged[i] = its[row], errs[row], convs[row]
     return step_costs, iterations, marginal_error, converged
 
 
