@@ -36,12 +36,16 @@ def use_cpu_cores_as_devices() -> bool:
     return True
 
 
-# A compiled XLA:CPU program holds a few memory mappings of machine code (about 4.4 each,
-# measured), and Linux allows a process `vm.max_map_count` of them (65530 by default).
-# One OT labelling compiles a program per pair of padded lengths, thousands on a dataset
-# of many episode lengths with 10 experts, and JAX keeps them all; a grid that labelled
+# A compiled XLA:CPU program holds memory mappings of machine code (a tiny one about 6,
+# an OT solve about 285, measured with jax 0.10), and Linux allows a process
+# `vm.max_map_count` of them (65530 by default). One OT labelling compiles a program per
+# padded episode length and call size, and JAX keeps them all; a grid that labelled
 # dataset after dataset in one process crashed at hopper-medium-expert (LLVM "Cannot
-# allocate memory", then a segfault).
+# allocate memory", then a segfault). Dropping them costs their compiles again: the
+# AntMaze grid's labelling (1M transitions in 51k episodes, most of one step, a hundred
+# or so shapes) crossed a line at half the limit every few shards and then labelled
+# 0.05 shards/s instead of 1. The line is at 80%, leaving ~13k mappings for what a shard
+# or a training compiles before the next check.
 MAP_COUNT_LIMIT_FILE = "/proc/sys/vm/max_map_count"
 
 
@@ -56,7 +60,7 @@ def memory_mappings() -> tuple[int, int] | None:
         return None
 
 
-def release_compiled_programs(fraction: float = 0.5) -> bool:
+def release_compiled_programs(fraction: float = 0.8) -> bool:
     """Drop JAX's compiled programs once the process holds `fraction` of its allowed
     memory mappings; the next call of each function compiles it again. True if dropped."""
     counts = memory_mappings()
