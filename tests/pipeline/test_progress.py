@@ -19,3 +19,16 @@ def test_progress_lines_are_rate_limited_and_carry_rate_eta_and_note(monkeypatch
         "train iql seed 0: 700/1,000 updates (15 updates/s), ETA 0m20s, last evaluation 42.0",
         "train iql seed 0: 1,000/1,000 updates (20 updates/s)",
     ]
+
+
+def test_the_rate_forgets_a_pause_once_it_is_a_window_of_lines_back(monkeypatch):
+    times = [0.0, 30.0, 1030.0, 1060.0, 1090.0, 1120.0]  # 1000 s of pause after the second line
+    clock = iter(times)
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
+    lines = []
+    log = ProgressLog("train", 10_000, "updates", log=lines.append, every_s=30, window=3)
+    for done in (0, 300, 600, 900, 1200, 1500):  # 10 updates/s whenever it runs
+        log.update(done)
+    rates = [line.split("(")[1].split(" ")[0] if "(" in line else None for line in lines]
+    # over the last 3 lines: the pause weighs while in the window, then is gone
+    assert rates == [None, "10", "0.58", "0.85", "0.85", "10"]  # 600/1030, 900/1060, 900/1060, 900/90
