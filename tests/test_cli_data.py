@@ -54,3 +54,36 @@ def test_medium_replay_without_shipped_snapshots_is_refused_naming_the_commands(
     assert result.exit_code == 2 and "no medium-replay snapshots for hopper" in result.output
     assert "otpipe policy ship-replay" in " ".join(result.output.split())
     assert not (tmp_path / "x").exists()
+
+
+def test_info_of_a_goal_reaching_dataset_says_how_often_its_collector_reached_the_goal(tmp_path):
+    import numpy as np
+
+    from otpipe.data.schema import DatasetMeta, make_table, write_dataset
+    from tests.helpers import random_transitions
+
+    cols = random_transitions((20, 1), 29, 8, 0, True)
+    cols["reward"] = cols["terminal"].astype(np.float32)
+    reaching = {
+        "collector_episodes": 4,
+        "reached_eval_goal": 0.5,
+        "time_limit": 700,
+        "reached_eval_goal_in_time": 0.25,
+        "reached_own_goal": 0.75,
+    }
+    meta = DatasetMeta(
+        "antmaze-umaze",
+        "AntMaze_UMaze-v5",
+        29,
+        8,
+        ref_min_score=0.0,
+        ref_max_score=1.0,
+        source={"goal_reaching": reaching},
+    )
+    path = write_dataset(tmp_path / "maze", make_table(**cols), meta).path
+    result = runner.invoke(app, ["data", "info", str(path)], env={"COLUMNS": "240"})  # one line per row
+    assert result.exit_code == 0, result.output
+    assert (
+        "50.0% of 4 collector episodes reach the evaluation goal (25.0% within the evaluation's 700 steps), "
+        "75.0% their own" in " ".join(result.output.split())
+    )

@@ -133,7 +133,13 @@ def data_info(path: Path, as_json: bool = typer.Option(False, "--json", help="pr
         table.add_row(
             "goal reaching",
             f"{reaching['reached_eval_goal']:.1%} of {reaching['collector_episodes']:,} collector episodes reach "
-            f"the evaluation goal, {reaching['reached_own_goal']:.1%} their own",
+            f"the evaluation goal"
+            + (
+                f" ({reaching['reached_eval_goal_in_time']:.1%} within the evaluation's {reaching['time_limit']} steps)"
+                if "reached_eval_goal_in_time" in reaching
+                else ""
+            )
+            + f", {reaching['reached_own_goal']:.1%} their own",
         )
     if info["returns"]:
         r = info["returns"]

@@ -56,21 +56,31 @@ def test_a_perfect_controller_follows_the_waypoints_and_its_rows_are_labelled_as
     cells = [U_MAZE.xy_to_cell(xy) for xy in collected["next_observation"][:, :2]]
     assert [c for i, c in enumerate(cells) if i == 0 or c != cells[i - 1]] == UMAZE_PATH
 
-    rows, reaching = generate.d4rl_rows(collected, eval_goal)
+    rows, reaching = generate.d4rl_rows(collected, eval_goal, time_limit=90)
     near = np.linalg.norm(rows["next_observation"][:, :2] - eval_goal, axis=1) <= GOAL_RADIUS
     assert near.any() and not near[:10].any()
     np.testing.assert_array_equal(rows["reward"], near.astype(np.float32))  # by where the step arrives
     np.testing.assert_array_equal(rows["terminal"], near)
     # the collector does not stop at the goal; each terminal ends one of the contract's episodes
     assert rows["episode_id"][-1] == near.sum() - (1 if near[-1] else 0)
-    assert reaching == {"collector_episodes": 1, "reached_eval_goal": 1.0, "reached_own_goal": 1.0}
+    assert reaching == {
+        "collector_episodes": 1,
+        "reached_eval_goal": 1.0,
+        "time_limit": 90,
+        "reached_eval_goal_in_time": 1.0,
+        "reached_own_goal": 1.0,
+    }
+    # an evaluation that stops one step before the first arrival counts it as a failure
+    first_arrival = int(np.flatnonzero(near)[0])
+    for limit, in_time in ((first_arrival, 0.0), (first_arrival + 1, 1.0)):
+        assert generate.d4rl_rows(collected, eval_goal, time_limit=limit)[1]["reached_eval_goal_in_time"] == in_time
 
 
 def test_rewards_are_against_the_evaluation_goal_not_the_episode_goal():
     spec = generate.dataset_spec("antmaze-umaze-diverse")
     env = exact_umaze(70)
     collected = generate.collect(spec, teleporter(env, stride=1.0), transitions=210, seed=2, episode_steps=70, env=env)
-    rows, reaching = generate.d4rl_rows(collected, spec.eval_goal())
+    rows, reaching = generate.d4rl_rows(collected, spec.eval_goal(), spec.time_limit)
     assert reaching["collector_episodes"] == 3 and reaching["reached_own_goal"] == 1.0
     own_goal_far = np.linalg.norm(collected["goal"] - spec.eval_goal(), axis=1) > 2.0
     assert own_goal_far.any()
@@ -78,6 +88,7 @@ def test_rewards_are_against_the_evaluation_goal_not_the_episode_goal():
     assert parked.any() and (rows["reward"][parked] == 0).all()
     rollouts_with_reward = {int(r) for r in collected["rollout"][rows["reward"] > 0]}
     assert reaching["reached_eval_goal"] == len(rollouts_with_reward) / 3
+    assert reaching["reached_eval_goal_in_time"] == reaching["reached_eval_goal"]  # 70-step rollouts, limit 700
 
 
 def test_play_and_diverse_goals_and_starts():
@@ -112,6 +123,8 @@ def test_episodes_are_cut_by_the_time_limit_and_the_budget(tmp_path, controller_
     assert ds.meta.source["goal_reaching"] == {
         "collector_episodes": 3,
         "reached_eval_goal": 0.0,
+        "time_limit": 700,
+        "reached_eval_goal_in_time": 0.0,
         "reached_own_goal": 0.0,
     }
     goals = ds.column("goal")

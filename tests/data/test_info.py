@@ -46,16 +46,24 @@ def test_a_labelled_dataset_reports_true_returns_and_labels_apart(make_dataset, 
     assert behaviour_score(labelled) == behaviour_score(source)  # from the true rewards, not the labels
 
 
-@pytest.mark.parametrize("recorded", [True, False])
-def test_a_goal_reaching_datasets_behaviour_score_is_its_collectors_success_rate(tmp_path, recorded):
+@pytest.mark.parametrize(
+    "reaching, score",
+    [
+        ({"collector_episodes": 4, "reached_eval_goal": 0.5, "reached_eval_goal_in_time": 0.25}, 25.0),
+        ({"collector_episodes": 4, "reached_eval_goal": 0.25}, 25.0),  # made before the time limit was recorded
+        (None, None),
+    ],
+)
+def test_a_goal_reaching_datasets_behaviour_score_is_its_collectors_success_rate(tmp_path, reaching, score):
     """AntMaze data ends an episode at every step at the goal: one-step episodes of return 1
-    would make the mean return ~100 however seldom the collector got there."""
+    would make the mean return ~100 however seldom the collector got there. A success is an
+    arrival within the evaluation's time limit where the data says when that was."""
     from otpipe.data.schema import DatasetMeta, make_table, write_dataset
 
     cols = random_transitions((20, 1, 1, 1), 29, 8, 0, True)  # a walk to the goal, then three steps on it
     cols["reward"] = cols["terminal"].astype(np.float32)
-    source = {"goal_reaching": {"collector_episodes": 4, "reached_eval_goal": 0.25}} if recorded else {}
+    source = {"goal_reaching": reaching} if reaching else {}
     meta = DatasetMeta("antmaze-umaze", "AntMaze_UMaze-v5", 29, 8, ref_min_score=0.0, ref_max_score=1.0, source=source)
     path = write_dataset(tmp_path / "maze", make_table(**cols), meta).path
     assert dataset_info(path)["normalized_returns"]["mean"] == pytest.approx(100.0)  # what the score must not be
-    assert behaviour_score(path) == (pytest.approx(25.0) if recorded else None)
+    assert behaviour_score(path) == (None if score is None else pytest.approx(score))

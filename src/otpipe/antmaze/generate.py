@@ -70,6 +70,11 @@ class AntMazeDataset:
     def env_id(self) -> str:
         return next(s.env_id for s in ANTMAZE_SPECS.values() if s.maze is self.maze)
 
+    @property
+    def time_limit(self) -> int:
+        """The evaluation env's time limit (the collector's episodes are longer)."""
+        return ANTMAZE_SPECS[self.env_id].max_episode_steps
+
     def goal_cells(self) -> tuple[Cell, ...]:
         return tuple(self.maze.free_cells()) if self.random_goals else PLAY_GOAL_CELLS[self.maze.name]
 
@@ -198,9 +203,11 @@ def collect(
     return out
 
 
-def d4rl_rows(collected: dict[str, np.ndarray], eval_goal) -> tuple[dict[str, np.ndarray], dict]:
+def d4rl_rows(collected: dict[str, np.ndarray], eval_goal, time_limit: int) -> tuple[dict[str, np.ndarray], dict]:
     """The contract's columns from `collect`'s rows, labelled as D4RL v2's files are, and how
-    often the collector episodes reached the evaluation goal and their own."""
+    often the collector episodes reached the evaluation goal (at all, and within the
+    evaluation's `time_limit` steps, the fraction a policy's success rate compares with:
+    D4RL's collector episodes are 1000 steps, its umaze evaluation 700) and their own."""
     next_xy = collected["next_observation"][:, :2]
     reward = relabel_sparse(next_xy, eval_goal)
     terminal = reward > 0
@@ -222,10 +229,15 @@ def d4rl_rows(collected: dict[str, np.ndarray], eval_goal) -> tuple[dict[str, np
     own = goal_reached(next_xy, collected[GOAL_COLUMN])
     n = int(rollouts.max()) + 1
     reached_eval = np.bincount(rollouts, weights=terminal, minlength=n) > 0
+    starts = np.flatnonzero(np.r_[True, rollouts[1:] != rollouts[:-1]])
+    step_in_rollout = np.arange(len(rollouts)) - np.repeat(starts, np.diff(np.r_[starts, len(rollouts)]))
+    in_time = np.bincount(rollouts, weights=terminal & (step_in_rollout < time_limit), minlength=n) > 0
     reached_own = np.bincount(rollouts, weights=own, minlength=n) > 0
     reaching = {
         "collector_episodes": n,
         "reached_eval_goal": float(reached_eval.mean()),
+        "time_limit": int(time_limit),
+        "reached_eval_goal_in_time": float(in_time.mean()),
         "reached_own_goal": float(reached_own.mean()),
     }
     return columns, reaching
@@ -253,7 +265,7 @@ def make_antmaze_dataset(
     collected = collect(
         spec, controller_behaviour(controller), total, seed, episode_steps=episode_steps, on_progress=on_progress
     )
-    columns, reaching = d4rl_rows(collected, spec.eval_goal())
+    columns, reaching = d4rl_rows(collected, spec.eval_goal(), spec.time_limit)
     info = env_info(spec.env_id)
     config = {"name": name, "transitions": total, "seed": seed, "episode_steps": episode_steps}
     source = {

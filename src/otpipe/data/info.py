@@ -85,7 +85,9 @@ def behaviour_score(path: str | Path) -> float | None:
     without rewards or the environment's reference scores.
 
     A goal-reaching dataset's success rate is the fraction of its collector episodes that
-    reached the evaluation goal, which generated data records (`goal_reaching`). Its
+    reached the evaluation goal within the evaluation's time limit, which generated data
+    records (`goal_reaching`; data made before it was recorded: within the collector's
+    longer episodes). Its
     contract episodes cannot give it: they end at every goal-reaching step (D4RL's
     terminals), so most of them are one step at the goal, and their mean return is near 1
     whatever the collector did. Without the record (an imported file) it is None.
@@ -98,7 +100,8 @@ def behaviour_score(path: str | Path) -> float | None:
         return None
     if env_family(meta.env_id) == "antmaze":  # scored by success (custom envs are locomotion's)
         reaching = meta.source.get("goal_reaching") or {}
-        return 100.0 * reaching["reached_eval_goal"] if "reached_eval_goal" in reaching else None
+        rate = reaching.get("reached_eval_goal_in_time", reaching.get("reached_eval_goal"))
+        return None if rate is None else 100.0 * rate
     column = "true_reward" if meta.labeller else "reward"
     shards = shard_paths(path)
     if column not in pq.read_schema(shards[0]).names:
