@@ -41,6 +41,9 @@ datasets:
     transitions: 1000000
     published_as: antmaze-umaze-v0
     overrides: &antmaze
+      # 1M transitions are ~51k episodes (every step at the goal ends one): 50 a shard made
+      # 1,020 shards, and Prefect's cost per task (~0.1 s) the labelling's slowest part
+      episodes_per_shard: 1000
       methods:
         - {labeller: "true", learner: iql}
         - {labeller: ot, learner: iql}
