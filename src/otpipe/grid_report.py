@@ -367,6 +367,7 @@ def plot_curves(results: Mapping, path: Path, methods: Sequence[str] = RATIO) ->
     if not cells:
         return None
     plt, fig, axes = _figure(len(cells))
+    thousands = plt.FuncFormatter(_in_thousands)
     for ax, cell in zip(axes, cells):
         for i, name in enumerate(methods):
             result = _cell_methods(cell).get(name) or {}
@@ -378,6 +379,11 @@ def plot_curves(results: Mapping, path: Path, methods: Sequence[str] = RATIO) ->
             ax.axhline(cell["behaviour"], ls="--", color="grey", lw=1, label="behaviour")
         ax.set_title(cell["dataset"], fontsize=9)
         ax.set_xlabel("updates", fontsize=8)
+        ax.xaxis.set_major_formatter(thousands)  # 200000 and its neighbours overlapped
         ax.set_ylabel("normalized score", fontsize=8)
         ax.legend(fontsize=7)
     return _save(plt, fig, path)
+
+
+def _in_thousands(value: float, _position) -> str:
+    return f"{value / 1000:g}k" if value else "0"
