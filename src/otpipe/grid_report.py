@@ -182,7 +182,8 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     parts += [
         "Cells: otpipe's normalized score, mean ± std over seeds (number of seeds), beside the published "
         "number. `behaviour`: the dataset's own mean normalized episode score (AntMaze: the percentage of "
-        "its collector episodes that reached the evaluation goal). Totals add the datasets where both "
+        "its collector episodes that reached the evaluation goal, within the evaluation's time limit where "
+        "the data records when). Totals add the datasets where both "
         "otpipe's and the published number exist.",
         "",
     ]
