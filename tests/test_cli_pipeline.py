@@ -62,6 +62,10 @@ def test_label_train_evaluate(tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["episodes"] == 2 and {"mean_return", "std_return", "normalized_score"} <= set(report)
+    assert report["sampled"] is False
+    result = runner.invoke(app, ["evaluate", str(run), "--episodes", "2", "--sample", "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["sampled"] is True
 
 
 def test_label_errors(tmp_path):

@@ -350,19 +350,22 @@ def evaluate_cmd(
     run_dir: Path,
     episodes: Optional[int] = typer.Option(None, help="default: 10 for locomotion, 100 for AntMaze"),
     seed: int = typer.Option(0),
+    sample: bool = typer.Option(
+        False, "--sample", help="act by a draw from the policy's Gaussian (IQL, DemoDICE), not its mean"
+    ),
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
     """Roll a trained policy out in its MuJoCo env: mean/std return and normalized score."""
     from otpipe.agents.train import evaluate_run
 
     with user_errors():
-        result = evaluate_run(run_dir, episodes=episodes, seed=seed)
+        result = evaluate_run(run_dir, episodes=episodes, seed=seed, sampled=sample)
     if as_json:
-        print_json(result.as_dict())
+        print_json(result.as_dict() | {"sampled": sample})
     else:
         Console().print(
             f"{run_dir}: return {result.mean_return:.1f} ± {result.std_return:.1f} "
-            f"over {len(result.returns)} episodes, "
+            f"over {len(result.returns)} episodes{' of sampled actions' if sample else ''}, "
             f"normalized score {result.normalized_score:.1f} ± {result.normalized_std:.1f}"
         )
 

@@ -220,6 +220,10 @@ def test_train_writes_a_run_whose_policy_loads_and_evaluates_in_hopper(tmp_path,
     result = evaluate_run(run, episodes=2, seed=0)
     assert result.env_id == "Hopper-v5" and len(result.returns) == 2 and min(result.lengths) >= 1
     assert np.isfinite(result.normalized_score)
+    # acting by draws from the Gaussian: other episodes than the mean's, the same ones for a seed
+    sampled = evaluate_run(run, episodes=2, seed=0, sampled=True)
+    assert sampled.returns != result.returns
+    assert sampled.returns == evaluate_run(run, episodes=2, seed=0, sampled=True).returns
 
     # The same call again finds the finished checkpoint and trains nothing.
     again = train(path, run, steps=20, seed=0, config=TINY, log_every=10, eval_every=20, eval_episodes=1)

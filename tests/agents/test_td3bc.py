@@ -134,3 +134,5 @@ def test_run_folder_keeps_the_normalisation_and_its_policy_applies_it(tmp_path):
 
     result = evaluate_run(run, episodes=1, seed=0)
     assert result.env_id == "Hopper-v5" and np.isfinite(result.normalized_score)
+    with pytest.raises(ValueError, match="deterministic-tanh.*deterministic; nothing to sample"):
+        evaluate_run(run, episodes=1, sampled=True)

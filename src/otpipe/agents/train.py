@@ -24,6 +24,7 @@ ranked by its true returns (10% BC), or the unlabeled dataset plus `experts_dir`
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -297,9 +298,20 @@ def load_policy(run: str | Path) -> NumpyPolicy:
     return load_actor(_policy_path(run))
 
 
-def evaluate_run(run: str | Path, episodes: int | None = None, seed: int = 0) -> EvalResult:
-    """Roll the run's deterministic policy out in the env its dataset came from, on
-    `episodes` episodes (default: its family's, 10 locomotion, 100 AntMaze)."""
+def evaluate_run(run: str | Path, episodes: int | None = None, seed: int = 0, sampled: bool = False) -> EvalResult:
+    """Roll the run's policy out in the env its dataset came from, on `episodes` episodes
+    (default: its family's, 10 locomotion, 100 AntMaze).
+
+    It acts by the policy's mean action, as the papers evaluate; `sampled` acts by a draw
+    from its Gaussian instead (IQL, DemoDICE), the draws seeded by `seed`. A gait learnt
+    from noisy data can need its noise: on the generated antmaze-umaze, IQL's policies
+    reach the goal several times as often sampled as by their mean (docs/benchmarks.md)."""
     policy = load_policy(run)
     env_id = policy.metadata["env_id"]
-    return evaluate(env_id, policy.mean_action, default_eval_episodes(env_id) if episodes is None else episodes, seed)
+    act = policy.mean_action
+    if sampled:
+        if policy.deterministic:
+            raise ValueError(f"{run}: its policy ({policy.metadata.get('kind')}) is deterministic; nothing to sample")
+        rng = np.random.default_rng(seed)
+        act = functools.partial(policy.sample, rng=rng)
+    return evaluate(env_id, act, default_eval_episodes(env_id) if episodes is None else episodes, seed)
