@@ -229,8 +229,7 @@ def d4rl_rows(collected: dict[str, np.ndarray], eval_goal, time_limit: int) -> t
     own = goal_reached(next_xy, collected[GOAL_COLUMN])
     n = int(rollouts.max()) + 1
     reached_eval = np.bincount(rollouts, weights=terminal, minlength=n) > 0
-    starts = np.flatnonzero(np.r_[True, rollouts[1:] != rollouts[:-1]])
-    step_in_rollout = np.arange(len(rollouts)) - np.repeat(starts, np.diff(np.r_[starts, len(rollouts)]))
+    _, step_in_rollout = ids_and_steps(collected["cut"])  # a cut ends each collector episode
     in_time = np.bincount(rollouts, weights=terminal & (step_in_rollout < time_limit), minlength=n) > 0
     reached_own = np.bincount(rollouts, weights=own, minlength=n) > 0
     reaching = {
