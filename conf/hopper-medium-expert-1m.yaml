@@ -1,7 +1,7 @@
 # The pipeline issue's headline comparison: a generated hopper-medium-expert of about
 # 1M transitions, its best episode as the one expert demo, IQL on OT labels next to
 # IQL on the true rewards, 100k updates, 3 seeds, 10 evaluation episodes each.
-#   OTPIPE_HOME=/somewhere/persistent .venv/bin/python -m flows.label_and_train --config conf/hopper-medium-expert-1m.yaml
+#   OTPIPE_HOME=/somewhere/persistent .venv/bin/otpipe run conf/hopper-medium-expert-1m.yaml
 # Every step is cached and training resumes from checkpoints, so an interrupted run
 # picks up where it stopped when started again with the same OTPIPE_HOME.
 name: hopper-medium-expert-1m

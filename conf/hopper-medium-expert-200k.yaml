@@ -2,7 +2,7 @@
 # 200k transitions, its best episode as the one expert demo; every labeller with IQL,
 # true and OT rewards with TD3+BC, BC on the demo, 10% BC (the best tenth of episodes by
 # true return) and DemoDICE; 50k updates, 2 seeds.
-#   OTPIPE_HOME=/somewhere/persistent .venv/bin/python -m flows.label_and_train --config conf/hopper-medium-expert-200k.yaml
+#   OTPIPE_HOME=/somewhere/persistent .venv/bin/otpipe run conf/hopper-medium-expert-200k.yaml
 # Every step is cached and training resumes, so an interrupted run continues when
 # started again with the same OTPIPE_HOME.
 name: hopper-medium-expert-200k

@@ -1,6 +1,26 @@
-"""Entry points of the Prefect flows (`prefect.yaml`, `python -m flows.<name>`).
+"""The Prefect flows: the wiring of otpipe's cached tasks (`tasks`) into runs.
 
-The flows themselves are in the package (`otpipe.pipeline`), so that a Dask worker
-imports them from the installed otpipe; each module here configures Prefect and
-JAX for otpipe first (`otpipe.pipeline.configure`), then names its flow.
+- `label_and_train`, `relabel`, `grid`: the flows (`prefect.yaml`'s entry points,
+  `python -m flows.<name>`, the `otpipe run | relabel | grid` commands); `serve`:
+  `make serve`;
+- `steps`: the steps every flow shares (dataset, experts, labels, trainings);
+- `runners`: where mapped tasks run; `record`: what a flow records in MLflow
+  (through `otpipe.tracking`); `leftovers`: what a killed flow left, cleaned.
+
+Importing this package sets Prefect's defaults for otpipe (its home and results under
+`$OTPIPE_HOME`) and makes every CPU core a JAX device, before either starts; values
+already in the environment win.  A Dask worker imports only `tasks`.
 """
+
+from __future__ import annotations
+
+
+def configure() -> None:
+    """Prefect's defaults for otpipe and every CPU core a JAX device, unless set already."""
+    from otpipe import devices, workspace
+
+    workspace.prefect_defaults()
+    devices.use_cpu_cores_as_devices()
+
+
+configure()  # on import: before the flows' modules import Prefect, and before JAX starts

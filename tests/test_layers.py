@@ -1,5 +1,6 @@
-"""Every import runs downward: flows -> tasks -> the library's Prefect layer -> the rest;
-within the library, the base and the data layer below labelling and agents.
+"""Every import runs downward: the command line -> flows -> tasks -> the library; within the
+library, the base and the data layer below labelling and agents.  Only tasks and flows
+import Prefect; only `otpipe.tracking` imports MLflow.
 
 Imports are read from the source (function-local ones too), so a lazy import cannot
 hide an upward arrow."""
@@ -8,9 +9,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from otpipe.pipeline.caching import LibraryCode
+import flows
+from tasks.caching import CODE_ROOTS, LibraryCode
 
 REPO = Path(__file__).resolve().parents[1]
+ROOTS = (*CODE_ROOTS, Path(flows.__file__).resolve().parent)  # src/otpipe, tasks/, flows/
 
 # Lowest first; a module's layer is that of the longest prefix listed.
 LAYERS = [
@@ -40,7 +43,8 @@ LAYERS = [
         "configs, records, reports",
         ["otpipe.config", "otpipe.relabel", "otpipe.report", "otpipe.grid_report", "otpipe.tracking"],
     ),
-    ("Prefect", ["otpipe.pipeline"]),
+    ("Prefect tasks", ["tasks"]),
+    ("Prefect flows", ["flows"]),
     ("command line", ["otpipe.cli"]),
 ]
 
@@ -55,8 +59,8 @@ def layer_of(module: str) -> int:
     return found
 
 
-def test_no_library_module_imports_from_a_layer_above_its_own():
-    code = LibraryCode.read()
+def test_no_module_imports_from_a_layer_above_its_own():
+    code = LibraryCode.read(ROOTS)
     upward = []
     for module, imported in code.imports.items():
         for other in imported:
@@ -67,36 +71,25 @@ def test_no_library_module_imports_from_a_layer_above_its_own():
     assert not upward, "\n".join(sorted(upward))
 
 
-def test_only_the_prefect_layer_imports_prefect_and_only_tracking_imports_mlflow():
+def test_only_tasks_and_flows_import_prefect_and_only_tracking_imports_mlflow():
     import ast
 
     offenders = []
-    for file in sorted((REPO / "src" / "otpipe").rglob("*.py")):
-        module = ".".join(file.relative_to(REPO / "src").with_suffix("").parts)
-        for node in ast.walk(ast.parse(file.read_text())):
-            names = (
-                [a.name for a in node.names]
-                if isinstance(node, ast.Import)
-                else [node.module or ""]
-                if isinstance(node, ast.ImportFrom)
-                else []
-            )
-            for name in names:
-                root = name.split(".")[0]
-                if root in ("prefect", "prefect_dask") and not module.startswith("otpipe.pipeline"):
-                    offenders.append(f"{module} imports {name}")
-                if root == "mlflow" and module != "otpipe.tracking":
-                    offenders.append(f"{module} imports {name}")
-    assert not offenders, offenders
-
-
-def test_entry_points_only_reach_the_library_through_its_prefect_layer_or_command_line():
-    import ast
-
-    for folder in ("flows", "tasks"):
-        for file in (REPO / folder).glob("*.py"):
+    for root in ROOTS:
+        for file in sorted(root.rglob("*.py")):
+            module = ".".join(file.relative_to(root.parent).with_suffix("").parts)
             for node in ast.walk(ast.parse(file.read_text())):
-                if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("otpipe"):
-                    assert node.module.startswith(("otpipe.pipeline", "otpipe.cli")), (
-                        f"{file.name} imports {node.module}"
-                    )
+                names = (
+                    [a.name for a in node.names]
+                    if isinstance(node, ast.Import)
+                    else [node.module or ""]
+                    if isinstance(node, ast.ImportFrom)
+                    else []
+                )
+                for name in names:
+                    top = name.split(".")[0]
+                    if top in ("prefect", "prefect_dask") and module.startswith("otpipe"):
+                        offenders.append(f"{module} imports {name}")
+                    if top == "mlflow" and module != "otpipe.tracking":
+                        offenders.append(f"{module} imports {name}")
+    assert not offenders, offenders

@@ -397,10 +397,7 @@ def run_cmd(
 
     with user_errors():
         config_file, cfg, overrides = _load_pipeline(config, set_)
-    from otpipe.pipeline import configure
-
-    configure()
-    from otpipe.pipeline.label_and_train import label_and_train
+    from flows.label_and_train import label_and_train  # the flows package sets Prefect's and JAX's defaults first
 
     start = time.time()
     with user_errors():
@@ -423,10 +420,7 @@ def grid_cmd(
         overrides = parse_assignments(set_)
         config_file = resolve_config(config)
         load_grid(config_file, overrides)  # every dataset's pipeline checked before anything starts
-    from otpipe.pipeline import configure
-
-    configure()
-    from otpipe.pipeline.grid import benchmark_grid
+    from flows.grid import benchmark_grid  # the flows package sets Prefect's and JAX's defaults first
 
     with user_errors():
         out = benchmark_grid(str(config_file), overrides)
@@ -472,10 +466,7 @@ def relabel_cmd(
     with user_errors():
         config_file, cfg, overrides = _load_pipeline(config, set_)
         cfg.relabel_method()
-    from otpipe.pipeline import configure
-
-    configure()
-    from otpipe.pipeline.relabel import relabel
+    from flows.relabel import relabel  # the flows package sets Prefect's and JAX's defaults first
 
     with user_errors():
         print_json(relabel(str(config_file), overrides, retrain))

@@ -3,7 +3,7 @@ import textwrap
 
 import pytest
 
-from otpipe.pipeline import serve
+from flows import serve
 from tests.helpers import TINY_DATASET, TINY_PIPELINE, clean_env, free_port, start, stop, wait_for
 
 SERVER_START_S = 240  # `prefect server start` takes 10-90 s on the busy 2-core machine

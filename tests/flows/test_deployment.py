@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from otpipe.pipeline import serve
+from flows import serve
 from otpipe.tracking import PARENT_TAG, Tracker
 from tests.helpers import REPO_ROOT, clean_env, free_port, get_json, start, stop, wait_for
 

@@ -18,8 +18,8 @@ def labels_of(folders) -> np.ndarray:
 
 def test_dask_local_cluster_labels_equal_local_labels(prefect_harness, make_dataset, isolated_home):
     distributed = pytest.importorskip("distributed")
-    from otpipe.pipeline.runners import task_runner
-    from otpipe.pipeline.steps import label_shards
+    from flows.runners import task_runner
+    from flows.steps import label_shards
 
     # Lengths of one padding bucket (17..32): each process compiles one shape only.
     dataset = make_dataset(lengths=(30, 18, 25, 32, 20, 27), seed=1, name="logs", episodes_per_shard=2)
@@ -51,7 +51,7 @@ def test_runner_config():
     from prefect.task_runners import ThreadPoolTaskRunner
     from prefect_dask import DaskTaskRunner
 
-    from otpipe.pipeline.runners import task_runner
+    from flows.runners import task_runner
 
     assert isinstance(task_runner(RunnerConfig()), ThreadPoolTaskRunner)
     local_cluster = task_runner(RunnerConfig(kind="dask", workers=3))

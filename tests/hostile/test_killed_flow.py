@@ -16,7 +16,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from otpipe.pipeline.leftovers import EPHEMERAL_APP, clean_leftovers, orphaned_servers
+from flows.leftovers import EPHEMERAL_APP, clean_leftovers, orphaned_servers
 from otpipe.tracking import Tracker
 
 pytestmark = pytest.mark.slow
@@ -62,7 +62,7 @@ def test_the_next_flow_stops_a_killed_flows_server_and_ends_its_mlflow_run(tmp_p
     env.update(OTPIPE_HOME=str(isolated_home), PREFECT_HOME=str(prefect_home), PREFECT_SERVER_ANALYTICS_ENABLED="false")
     log = tmp_path / "flow.log"
     flow = subprocess.Popen(
-        [sys.executable, "-m", "flows.label_and_train", str(config)],
+        [sys.executable, "-m", "otpipe.cli", "run", str(config)],
         cwd=REPO_ROOT,
         env=env,
         stdout=open(log, "wb"),

@@ -1,4 +1,4 @@
-"""Cache keys: inputs by content, and the library code a step runs."""
+"""Cache keys: inputs by content, and the code a step runs (its task's module and the library below)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from otpipe.io import path_digest
-from otpipe.pipeline import caching
-from otpipe.pipeline.caching import LibraryCode, Step
+from tasks import caching
+from tasks.caching import LibraryCode, Step
 
 
 def a_step(dataset, k=1):
@@ -83,16 +83,16 @@ def fake_package(root: Path) -> Path:
 
 def test_a_digest_covers_the_import_closure_and_nothing_else(tmp_path):
     package = fake_package(tmp_path)
-    code = LibraryCode.read(package)
+    code = LibraryCode.read([package])
     assert code.closure(["otpipe.a"]) == {"otpipe", "otpipe.a", "otpipe.b", "otpipe.data", "otpipe.data.tables"}
     before = code.digest(["otpipe.a"])
     (package / "c.py").write_text("import otpipe.a  # edited\n")  # not imported by a
-    assert LibraryCode.read(package).digest(["otpipe.a"]) == before
+    assert LibraryCode.read([package]).digest(["otpipe.a"]) == before
     (package / "data" / "weights.bin").write_bytes(b"other weights")  # a data file of a package a uses
-    assert LibraryCode.read(package).digest(["otpipe.a"]) != before
+    assert LibraryCode.read([package]).digest(["otpipe.a"]) != before
     (package / "data" / "weights.bin").write_bytes(b"w")
     (package / "b.py").write_text("from .data import tables\n\ndef g():\n    return 2\n")  # imported inside a function
-    assert LibraryCode.read(package).digest(["otpipe.a"]) != before
+    assert LibraryCode.read([package]).digest(["otpipe.a"]) != before
 
 
 def test_a_digest_covers_data_folders_inside_a_package(tmp_path):
@@ -100,73 +100,91 @@ def test_a_digest_covers_data_folders_inside_a_package(tmp_path):
     package = fake_package(tmp_path)
     (package / "data" / "replay" / "hopper").mkdir(parents=True)
     (package / "data" / "replay" / "hopper" / "step_1.bin").write_bytes(b"s")
-    before = LibraryCode.read(package).digest(["otpipe.a"])
+    before = LibraryCode.read([package]).digest(["otpipe.a"])
     (package / "data" / "replay" / "hopper" / "step_1.bin").write_bytes(b"another snapshot")
-    assert LibraryCode.read(package).digest(["otpipe.a"]) != before
+    assert LibraryCode.read([package]).digest(["otpipe.a"]) != before
     assert caching.package_data(package) == []  # the data package is digested as its own
     assert caching.package_data(package / "data")[0] == package / "data" / "replay" / "hopper" / "step_1.bin"
 
 
-def test_the_shipped_steps_name_the_code_they_run():
+def test_the_shipped_steps_are_keyed_by_the_closure_of_their_own_task_module():
+    from tasks.datasets import prepare_dataset
+    from tasks.labels import label_shard, merge_labels
+    from tasks.training import evaluate_policy, train_policy
+
+    for task in (prepare_dataset, label_shard, merge_labels, train_policy, evaluate_policy):
+        assert task.fn.step.code == (task.fn.__module__,)
     code = caching.library_code()
-    label = code.closure(["otpipe.labelling.label"])
+    label = code.closure(["tasks.labels"])
     assert {
+        "tasks.labels",
+        "tasks.caching",
         "otpipe.labelling.sinkhorn.fast",
         "otpipe.labelling.ot",
         "otpipe.labelling.uds",
         "otpipe.labelling.oril",
     } <= label
-    assert "otpipe.cli" not in label and "otpipe.pipeline.tasks" not in label
-    train = code.closure(["otpipe.agents.train"])
-    assert {"otpipe.agents.iql", "otpipe.agents.demodice", "otpipe.evaluation"} <= train
+    assert not {"otpipe.cli", "tasks.training", "otpipe.agents.train"} & label
+    assert not any(name.startswith("flows") for name in code.modules)  # flows only order tasks
+    train = code.closure(["tasks.training"])
+    assert {"otpipe.agents.iql", "otpipe.agents.demodice", "otpipe.evaluation", "tasks.progress"} <= train
     assert "otpipe.labelling.sinkhorn.fast" not in train
-    assert "otpipe.policies" in code.closure(["otpipe.data.generate"])  # the shipped weights
+    assert "otpipe.policies" in code.closure(["tasks.datasets"])  # the shipped weights
 
 
 @pytest.fixture
 def library_copy(tmp_path, monkeypatch):
-    """The cache keys computed from a copy of the package, which the test may edit."""
-    copy = tmp_path / "src" / "otpipe"
-    shutil.copytree(caching.PACKAGE_ROOT, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    """The cache keys computed from a copy of the library and the tasks, which the test may edit."""
+    copies = [tmp_path / "src" / "otpipe", tmp_path / "tasks"]
+    for root, copy in zip(caching.CODE_ROOTS, copies):
+        shutil.copytree(root, copy, ignore=shutil.ignore_patterns("__pycache__"))
 
     def reread():
         caching.code_digest.cache_clear()
-        monkeypatch.setattr(caching, "library_code", lambda: LibraryCode.read(copy))
+        monkeypatch.setattr(caching, "library_code", lambda: LibraryCode.read(copies))
 
     reread()
-    yield copy, reread
+    yield tmp_path, reread
     caching.code_digest.cache_clear()
 
 
-def test_editing_a_solver_invalidates_labels_and_editing_nothing_hits_the_cache(
+def test_editing_a_solver_or_the_label_task_invalidates_labels_and_other_edits_hit_the_cache(
     prefect_harness, make_dataset, library_copy
 ):
     from prefect import flow
 
     from otpipe.labelling.label import Labeller
-    from otpipe.pipeline import tasks
+    from tasks.experts import select_experts
+    from tasks.labels import label_shard
 
-    copy, reread = library_copy
+    root, reread = library_copy
     dataset = make_dataset(lengths=(6, 9, 5))
-    experts = Path(tasks.select_experts.fn(dataset=dataset, top_k=1, demo=None, rank_by="return"))
+    experts = Path(select_experts.fn(dataset=dataset, top_k=1, demo=None, rank_by="return"))
     labeller = Labeller.of("ot", {"epsilon": 0.05})
 
     @flow
     def label_once():
-        state = tasks.label_shard(dataset=dataset, shard=None, experts=experts, labeller=labeller, return_state=True)
+        state = label_shard(dataset=dataset, shard=None, experts=experts, labeller=labeller, return_state=True)
         return state.name, state.result()
 
     first_state, first = label_once()
     assert first_state == "Completed"
     assert label_once() == ("Cached", first)  # nothing edited: a hit
 
-    (copy / "cli.py").write_text((copy / "cli.py").read_text() + "\n# the command line is not the solver\n")
-    reread()
+    def edit(relative: str) -> None:
+        file = root / relative
+        file.write_text(file.read_text() + "\n# edited\n")
+        reread()
+
+    edit("src/otpipe/cli.py")  # the command line is not what labels
+    edit("tasks/training.py")  # nor is another task
     assert label_once() == ("Cached", first)
 
-    solver = copy / "labelling" / "sinkhorn" / "fast.py"
-    solver.write_text(solver.read_text() + "\n# a changed solver\n")
-    reread()
+    edit("tasks/labels.py")  # the task itself
     state, again = label_once()
     assert state == "Completed" and again != first  # recomputed, into a folder of its own
     assert Path(first).is_dir() and Path(again).is_dir()
+
+    edit("src/otpipe/labelling/sinkhorn/fast.py")  # the solver it runs
+    state, third = label_once()
+    assert state == "Completed" and third not in (first, again)

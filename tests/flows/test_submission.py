@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 from safetensors.numpy import load_file
 
+from flows.steps import TrainingJob, run_trainings
 from otpipe.config import ExpertsConfig, Method, RunnerConfig, learner_config
-from otpipe.pipeline import tasks
-from otpipe.pipeline.steps import TrainingJob, run_trainings
+from tasks.datasets import prepare_dataset
+from tasks.training import read_evaluation
 
 
 def job(name: str, learner: str, dataset: Path, seeds: tuple[int, ...]) -> TrainingJob:
@@ -20,22 +21,19 @@ def job(name: str, learner: str, dataset: Path, seeds: tuple[int, ...]) -> Train
 
 def outcome(trained) -> list:
     return [
-        [
-            (seed, load_file(str(Path(run) / "policy.safetensors")), tasks.read_evaluation(ev))
-            for seed, run, ev in t.runs
-        ]
+        [(seed, load_file(str(Path(run) / "policy.safetensors")), read_evaluation(ev)) for seed, run, ev in t.runs]
         for t in trained
     ]
 
 
 def test_jobs_submitted_together_give_the_results_of_one_at_a_time(prefect_harness, tmp_path, monkeypatch):
     monkeypatch.setenv("OTPIPE_HOME", str(tmp_path / "together"))
-    dataset = Path(tasks.prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=20))
+    dataset = Path(prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=20))
     jobs = [job("iql+true", "iql", dataset, (0, 1)), job("td3bc+true", "td3bc", dataset, (0,))]
     together = outcome(run_trainings(jobs, RunnerConfig(workers=2)))
 
     monkeypatch.setenv("OTPIPE_HOME", str(tmp_path / "apart"))  # nothing cached: every job trains again
-    dataset = Path(tasks.prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=20))
+    dataset = Path(prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=20))
     apart = [outcome(run_trainings([j], RunnerConfig(workers=1)))[0] for j in jobs]
 
     assert [[seed for seed, _, _ in runs] for runs in together] == [[0, 1], [0]]

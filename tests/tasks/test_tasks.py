@@ -15,7 +15,10 @@ import pytest
 
 from otpipe.data.schema import read_dataset, read_meta, shard_paths
 from otpipe.labelling.label import INFO_KEY, Labeller, label_dataset, merge_reports
-from otpipe.pipeline import tasks
+from tasks.datasets import prepare_dataset, reshard_dataset
+from tasks.experts import select_experts
+from tasks.labels import LABELS_FILE, label_shard, merge_labels
+from tasks.training import evaluate_policy, read_evaluation, seed_run, train_policy
 
 LENGTHS = (6, 9, 5, 7)
 OT = Labeller.of("ot", {"epsilon": 0.05, "max_iterations": 3000})
@@ -29,16 +32,14 @@ def mtimes(folder: Path) -> dict:
 
 def label_all(dataset: Path, experts: Path, labeller: Labeller) -> list[Path]:
     return [
-        Path(tasks.label_shard.fn(dataset=dataset, shard=shard, experts=experts, labeller=labeller))
+        Path(label_shard.fn(dataset=dataset, shard=shard, experts=experts, labeller=labeller))
         for shard in shard_paths(dataset)
     ]
 
 
 def merge(dataset, shards, experts, labeller) -> Path:
     return Path(
-        tasks.merge_labels.fn(
-            dataset=dataset, labels=shards, experts=experts, labeller=labeller, experts_info=EXPERTS_INFO
-        )
+        merge_labels.fn(dataset=dataset, labels=shards, experts=experts, labeller=labeller, experts_info=EXPERTS_INFO)
     )
 
 
@@ -46,7 +47,7 @@ def merge(dataset, shards, experts, labeller) -> Path:
 def sharded(make_dataset):
     """Four episodes in two shards, with rewards, and its best episode as the expert."""
     dataset = make_dataset(lengths=LENGTHS, episodes_per_shard=2)
-    experts = Path(tasks.select_experts.fn(dataset=dataset, top_k=1, demo=None, rank_by="return"))
+    experts = Path(select_experts.fn(dataset=dataset, top_k=1, demo=None, rank_by="return"))
     return dataset, experts
 
 
@@ -55,7 +56,7 @@ def sharded(make_dataset):
 
 def test_prepare_dataset_writes_a_valid_dataset_once(isolated_home, capsys):
     args = dict(make="hopper-random", transitions=300, seed=0, episodes_per_shard=5)
-    out = Path(tasks.prepare_dataset.fn(**args))
+    out = Path(prepare_dataset.fn(**args))
     assert "make hopper-random: 300/300 transitions" in capsys.readouterr().out  # the progress log's last line
     assert out.parent == isolated_home / "artifacts" / "prepare_dataset"
     ds = read_dataset(out)  # validates against the data contract
@@ -64,29 +65,29 @@ def test_prepare_dataset_writes_a_valid_dataset_once(isolated_home, capsys):
     assert len(shard_paths(out)) == -(-ds.meta.episodes // 5)
 
     before = mtimes(out)
-    assert Path(tasks.prepare_dataset.fn(**args)) == out  # a folder a dead run completed is kept
+    assert Path(prepare_dataset.fn(**args)) == out  # a folder a dead run completed is kept
     assert mtimes(out) == before
-    assert Path(tasks.prepare_dataset.fn(**{**args, "seed": 1})) != out
+    assert Path(prepare_dataset.fn(**{**args, "seed": 1})) != out
 
 
 def test_reshard_dataset_copies_the_rows_into_new_shards(make_dataset):
     source = make_dataset(lengths=LENGTHS)
-    out = Path(tasks.reshard_dataset.fn(dataset=source, episodes_per_shard=1))
+    out = Path(reshard_dataset.fn(dataset=source, episodes_per_shard=1))
     assert len(shard_paths(source)) == 1 and len(shard_paths(out)) == len(LENGTHS)
     assert read_dataset(out).table.equals(read_dataset(source).table)
-    assert Path(tasks.reshard_dataset.fn(dataset=source, episodes_per_shard=2)) != out
+    assert Path(reshard_dataset.fn(dataset=source, episodes_per_shard=2)) != out
 
 
 def test_select_experts_top_k_and_demo(make_dataset):
     dataset = make_dataset(lengths=LENGTHS)
     returns = read_dataset(dataset).episode_returns()
     best_two = returns.sort("return", descending=True)["episode_id"].head(2).to_list()
-    top = read_dataset(tasks.select_experts.fn(dataset=dataset, top_k=2, demo=None, rank_by="return"))
+    top = read_dataset(select_experts.fn(dataset=dataset, top_k=2, demo=None, rank_by="return"))
     assert sorted(np.unique(top.column("episode_id")).tolist()) == sorted(best_two)
     assert top.meta.extra["expert_episode_ids"] == best_two
 
     demo = make_dataset(lengths=(4, 4), seed=7, name="demo")
-    experts = read_dataset(tasks.select_experts.fn(dataset=dataset, top_k=1, demo=demo, rank_by="return"))
+    experts = read_dataset(select_experts.fn(dataset=dataset, top_k=1, demo=demo, rank_by="return"))
     assert experts.table.equals(read_dataset(demo).table)
 
 
@@ -108,7 +109,7 @@ def test_true_labels_are_the_true_rewards(sharded):
 def test_ot_labels_per_shard_are_what_otpipe_label_writes(sharded, tmp_path):
     dataset, experts = sharded
     shards = label_all(dataset, experts, OT)
-    shard_info = [json.loads(pq.read_schema(s / tasks.LABELS_FILE).metadata[INFO_KEY]) for s in shards]
+    shard_info = [json.loads(pq.read_schema(s / LABELS_FILE).metadata[INFO_KEY]) for s in shards]
     assert [i["episodes"] for i in shard_info] == [2, 2]
     out = merge(dataset, shards, experts, OT)
 
@@ -145,21 +146,21 @@ def test_merge_labels_refuses_shards_that_do_not_line_up(sharded):
 def test_train_and_evaluate_write_their_files():
     from otpipe.config import learner_config
 
-    dataset = Path(tasks.prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
+    dataset = Path(prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
     config = learner_config("iql", {"hidden": [32, 32], "batch_size": 32}, steps=20)
     args = dict(dataset=dataset, experts=None, learner="iql", config=config, steps=20, seeds=[0, 1])
-    trained = Path(tasks.train_policy.fn(**args))
+    trained = Path(train_policy.fn(**args))
     for seed in (0, 1):
-        summary = json.loads((tasks.seed_run(trained, seed) / "run.json").read_text())
+        summary = json.loads((seed_run(trained, seed) / "run.json").read_text())
         assert (summary["algo"], summary["steps"], summary["seed"]) == ("iql", 20, seed)
         assert summary["config"]["hidden"] == [32, 32]
-        assert (tasks.seed_run(trained, seed) / "policy.safetensors").is_file()
+        assert (seed_run(trained, seed) / "policy.safetensors").is_file()
     before = mtimes(trained)
-    assert Path(tasks.train_policy.fn(**args)) == trained
+    assert Path(train_policy.fn(**args)) == trained
     assert mtimes(trained) == before  # finished: not retrained
 
-    evaluated = Path(tasks.evaluate_policy.fn(run=tasks.seed_run(trained, 0), episodes=1, seed=0))
-    evaluation = tasks.read_evaluation(evaluated)
+    evaluated = Path(evaluate_policy.fn(run=seed_run(trained, 0), episodes=1, seed=0))
+    evaluation = read_evaluation(evaluated)
     assert evaluation["env_id"] == "Hopper-v5" and evaluation["episodes"] == 1
     assert np.isfinite(evaluation["normalized_score"])
 
@@ -199,13 +200,14 @@ def test_progress_of_seeds_trained_one_at_a_time_counts_the_updates_of_all(monke
     (a rate and an ETA over the whole training, not seed 1's steps over seed 0's time)."""
     from otpipe.agents import train
     from otpipe.config import learner_config
-    from otpipe.pipeline.progress import ProgressLog
+    from tasks import training as training_tasks
+    from tasks.progress import ProgressLog
 
-    monkeypatch.setattr(tasks, "LOG_EVERY", 10)
+    monkeypatch.setattr(training_tasks, "LOG_EVERY", 10)
     monkeypatch.setattr(train, "default_stacked", lambda learner: False)
-    dataset = Path(tasks.prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
+    dataset = Path(prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
     seen = []  # the training's progress only, not the data step's
     monkeypatch.setattr(ProgressLog, "update", lambda self, done, note="": seen.append((done, self.total)))
     config = learner_config("iql", {"hidden": [32, 32], "batch_size": 32}, steps=20)
-    tasks.train_policy.fn(dataset=dataset, experts=None, learner="iql", config=config, steps=20, seeds=[3, 5])
+    train_policy.fn(dataset=dataset, experts=None, learner="iql", config=config, steps=20, seeds=[3, 5])
     assert seen == [(10, 40), (20, 40), (30, 40), (40, 40)]

@@ -1,7 +1,7 @@
 """Progress lines: rate, ETA and a note, at most one per interval, always the last."""
 
-from otpipe.pipeline import progress
-from otpipe.pipeline.progress import ProgressLog
+from tasks import progress
+from tasks.progress import ProgressLog
 
 
 def test_progress_lines_are_rate_limited_and_carry_rate_eta_and_note(monkeypatch):

@@ -13,10 +13,10 @@ from pathlib import Path
 from otpipe.config import Method
 from otpipe.data.schema import META_FILE, read_dataset, read_meta
 from otpipe.params import config_fields
-from otpipe.pipeline.tasks import read_evaluation
 from otpipe.relabel import RelabelResult
 from otpipe.report import plot_label_diagnostics, plot_learning_curves
 from otpipe.tracking import Tracker
+from tasks.training import read_evaluation
 
 CURVE_KEYS = 4  # learning-curve panels: the first few logged losses
 POLICY_FILE = "policy.safetensors"

@@ -18,33 +18,36 @@ from pathlib import Path
 from prefect import flow
 from prefect.futures import as_completed
 
+from flows.runners import task_runner
 from otpipe.config import ExpertsConfig, Method, PipelineConfig, RunnerConfig
 from otpipe.data.schema import shard_paths
 from otpipe.labelling.label import Labeller
 from otpipe.labelling.registry import labels_per_shard
-from otpipe.pipeline import tasks
-from otpipe.pipeline.progress import ProgressLog
-from otpipe.pipeline.runners import task_runner
+from tasks.datasets import prepare_dataset, reshard_dataset
+from tasks.experts import select_experts
+from tasks.labels import label_shard, merge_labels
+from tasks.progress import ProgressLog
+from tasks.training import evaluate_policy, seed_run, train_policy
 
 
 def dataset_step(cfg: PipelineConfig) -> Path:
     if cfg.dataset.make:
         return Path(
-            tasks.prepare_dataset(
+            prepare_dataset(
                 make=cfg.dataset.make,
                 transitions=cfg.dataset.transitions,
                 seed=cfg.dataset.seed,
                 episodes_per_shard=cfg.episodes_per_shard,
             )
         )
-    return Path(tasks.reshard_dataset(dataset=Path(cfg.dataset.path), episodes_per_shard=cfg.episodes_per_shard))
+    return Path(reshard_dataset(dataset=Path(cfg.dataset.path), episodes_per_shard=cfg.episodes_per_shard))
 
 
 def experts_step(dataset: Path, experts: ExpertsConfig) -> Path:
     demo = Path(experts.demo) if experts.demo else None
     name = f"select experts {'demo ' + demo.name if demo else f'top {experts.top_k}'}"
     return Path(
-        tasks.select_experts.with_options(task_run_name=name)(
+        select_experts.with_options(task_run_name=name)(
             dataset=dataset, top_k=experts.top_k, demo=demo, rank_by=experts.rank_by
         )
     )
@@ -56,9 +59,9 @@ def label_shards(dataset: Path, experts: Path, labeller: Labeller) -> list[str]:
     labeller that fits to all of it), on the task runner it is given."""
     shards = shard_paths(dataset) if labels_per_shard(labeller.method) else [None]
     futures = [
-        tasks.label_shard.with_options(
-            task_run_name=f"label {labeller.method} {shard.stem if shard else 'all'}"
-        ).submit(dataset=dataset, shard=shard, experts=experts, labeller=labeller)
+        label_shard.with_options(task_run_name=f"label {labeller.method} {shard.stem if shard else 'all'}").submit(
+            dataset=dataset, shard=shard, experts=experts, labeller=labeller
+        )
         for shard in shards
     ]
     progress = ProgressLog(f"label {labeller.method} ({dataset.name[:8]})", len(futures), "shards", every_s=15)
@@ -75,7 +78,7 @@ def label_step(dataset: Path, experts: Path, method: Method, runner: RunnerConfi
         flow_run_name=f"label {method.labeller} {dataset.name[:8]}", task_runner=task_runner(runner)
     )
     parts = [Path(p) for p in shards(dataset, experts, labeller)]
-    merge = tasks.merge_labels.with_options(task_run_name=f"merge labels {method.labeller}")
+    merge = merge_labels.with_options(task_run_name=f"merge labels {method.labeller}")
     return Path(
         merge(dataset=dataset, labels=parts, experts=experts, labeller=labeller, experts_info=method.experts.describe())
     )
@@ -131,7 +134,7 @@ def train_and_evaluate(jobs: list[TrainingJob]) -> list[Trained]:
     trainings = {}
     for index, job in enumerate(jobs):
         seeds = ",".join(map(str, job.seeds))
-        train = tasks.train_policy.with_options(
+        train = train_policy.with_options(
             task_run_name=f"train {job.name} seed{'s' if len(job.seeds) > 1 else ''} {seeds}"
         )
         future = train.submit(
@@ -156,8 +159,8 @@ def train_and_evaluate(jobs: list[TrainingJob]) -> list[Trained]:
             errors[index] = f"training failed: {' '.join(str(err).split())}"
             continue
         for seed in job.seeds:
-            run = tasks.seed_run(trained, seed)
-            evaluate = tasks.evaluate_policy.with_options(task_run_name=f"evaluate {job.name} seed {seed}")
+            run = seed_run(trained, seed)
+            evaluate = evaluate_policy.with_options(task_run_name=f"evaluate {job.name} seed {seed}")
             evaluations[index].append(
                 (seed, run, evaluate.submit(run=run, episodes=job.eval_episodes, seed=job.eval_seed + seed))
             )

@@ -4,20 +4,21 @@ A step's cache key is the digest of
 
 - its inputs: paths count by the contents of what they hold (every file below a
   folder), configs by their fields, everything else by its JSON;
-- the library code it runs: every module of the `otpipe` package in the import
-  closure of the modules the step names (found by reading their `import`
-  statements, function-local ones included), the data files of the packages among
-  them (the shipped behaviour policies), and the installed versions of the
-  numerical libraries (`NUMERIC_LIBRARIES`).
+- the code it runs: the task's own module and every module of `tasks` and `otpipe`
+  in its import closure (found by reading their `import` statements, function-local
+  ones included), the data files of the packages among them (the shipped behaviour
+  policies), and the installed versions of the numerical libraries
+  (`NUMERIC_LIBRARIES`).  An edit to a task, or to the library code it calls, is a
+  miss; an edit elsewhere (another task's module, a flow, the command line) is not.
 
 The output of a step lives in `$OTPIPE_HOME/artifacts/<step>/<digest>/`, and Prefect's
 cache record of it (the returned path) is stored *inside* that folder.  So one key
 serves three purposes: a rerun with unchanged code and inputs is a cache hit; any
-change to the data, the config or the library code the step runs is a miss; and a
-deleted output takes its cache record with it, so it is rebuilt rather than trusted.
+change to the data, the config or the code the step runs is a miss; and a deleted
+output takes its cache record with it, so it is rebuilt rather than trusted.
 
-Library sources are read once per process, when a key is first needed: a long run
-keys its steps on the code it started with, even if files are edited meanwhile.
+Sources are read once per process, when a key is first needed: a long run keys its
+steps on the code it started with, even if files are edited meanwhile.
 """
 
 from __future__ import annotations
@@ -35,11 +36,13 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+import otpipe
 from otpipe import workspace
 from otpipe.io import path_digest
 
-PACKAGE = "otpipe"
-PACKAGE_ROOT = Path(__file__).resolve().parents[1]  # src/otpipe
+# The packages whose code a key covers: the library and these tasks (not the flows,
+# which only order tasks, nor the command line).
+CODE_ROOTS = (Path(otpipe.__file__).resolve().parent, Path(__file__).resolve().parent)
 RECORD_NAME = ".prefect-result"  # Prefect's cache record, inside the step's output folder
 # Libraries whose version can change a step's numbers.
 NUMERIC_LIBRARIES = (
@@ -62,26 +65,28 @@ NUMERIC_LIBRARIES = (
 
 @dataclasses.dataclass(frozen=True)
 class LibraryCode:
-    """The `otpipe` package as it is on disk: per module its file, the sha256 of its bytes
-    and the `otpipe` modules it imports anywhere in its body (function-local imports too)."""
+    """Packages as they are on disk (`otpipe` and `tasks` by default): per module its file,
+    the sha256 of its bytes and the modules of these packages it imports anywhere in its
+    body (function-local imports too)."""
 
-    root: Path
+    roots: tuple[Path, ...]
     modules: dict[str, tuple[Path, str]]
     imports: dict[str, frozenset[str]]
 
     @classmethod
-    def read(cls, root: Path = PACKAGE_ROOT) -> LibraryCode:
-        files = {}
-        for file in sorted(root.rglob("*.py")):
-            parts = file.relative_to(root.parent).with_suffix("").parts
-            files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = file
+    def read(cls, roots: Iterable[Path] = CODE_ROOTS) -> LibraryCode:
+        roots, files = tuple(roots), {}
+        for root in roots:
+            for file in sorted(root.rglob("*.py")):
+                parts = file.relative_to(root.parent).with_suffix("").parts
+                files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = file
         modules, imports = {}, {}
         for name, file in files.items():
             source = file.read_bytes()
             modules[name] = (file, hashlib.sha256(source).hexdigest())
             found = cls._imported_names(name, ast.parse(source, str(file)), file.name == "__init__.py")
             imports[name] = frozenset(n for n in found if n in files)
-        return cls(root, modules, imports)
+        return cls(roots, modules, imports)
 
     @classmethod
     def _imported_names(cls, module: str, tree: ast.AST, is_package: bool) -> set[str]:
@@ -112,7 +117,7 @@ class LibraryCode:
             if name in seen:
                 continue
             if name not in self.modules:
-                raise KeyError(f"{name}: not a module of the {PACKAGE} package")
+                raise KeyError(f"{name}: not a module of {', '.join(r.name for r in self.roots)}")
             seen.add(name)
             parents = [".".join(name.split(".")[:i]) for i in range(1, name.count(".") + 1)]
             todo.extend(self.imports[name] | set(parents))
@@ -149,7 +154,7 @@ def _library_code() -> LibraryCode:
 
 
 def library_code() -> LibraryCode:
-    """The package as first read by this process (tasks in threads ask at once: read it once)."""
+    """The code as first read by this process (tasks in threads ask at once: read it once)."""
     with _read_lock:
         return _library_code()
 
@@ -191,7 +196,7 @@ def describe(value: Any) -> Any:
 
 @dataclasses.dataclass(frozen=True)
 class Step:
-    """A cached step: its name (the artifacts subfolder), the library modules it runs and
+    """A cached step: its name (the artifacts subfolder), the modules whose closure it runs and
     the signature of its inputs (so that an input left at its default keys as if given)."""
 
     name: str
@@ -232,12 +237,13 @@ def _cache_policy_class():
     return StepCache
 
 
-def cached_step(name: str, *, code: Iterable[str], **task_options) -> Callable:
+def cached_step(name: str, *, code: Iterable[str] | None = None, **task_options) -> Callable:
     """A Prefect task that runs `fn(out, **inputs)` with `out` its output folder.
 
-    `code` names the library modules the step calls (their import closure is part of
-    the key).  `fn` makes `out` (atomically) and returns what the flow passes on
-    (a path); it is called only on a cache miss, so it may assume nothing is cached,
+    The import closure of `code` is part of the key: by default the module that
+    defines `fn`, so a task module should import only what its tasks run.  `fn` makes
+    `out` (atomically) and returns what the flow passes on (a path); it is called
+    only on a cache miss, so it may assume nothing is cached,
     but should continue what a killed run left in `out` (training resumes).
     `task.fn(**inputs)` runs the step without Prefect, as the tests do.
     """
@@ -248,7 +254,7 @@ def cached_step(name: str, *, code: Iterable[str], **task_options) -> Callable:
         if next(iter(signature.parameters)) != "out":
             raise TypeError(f"{fn.__qualname__}: a cached step's first parameter is its output folder, `out`")
         inputs_signature = signature.replace(parameters=list(signature.parameters.values())[1:])
-        step = Step(name, tuple(code), inputs_signature)
+        step = Step(name, tuple(code) if code is not None else (fn.__module__,), inputs_signature)
         policy = _cache_policy_class()(step=step)
 
         @functools.wraps(fn)

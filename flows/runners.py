@@ -5,7 +5,7 @@ with.  `task_runner(config)` gives the Prefect task runner for `RunnerConfig`:
 
 - `local`: a thread pool of `workers` threads (default: one per core) in this process;
 - `dask` with an `address`: an existing cluster (`tcp://host:8786`); its workers
-  must have otpipe installed (the tasks are in the package) and the
+  must have otpipe installed (it installs the `tasks` package they import) and the
   workspace (`$OTPIPE_HOME`) on a shared filesystem, since tasks exchange paths;
 - `dask` without an address: a `distributed.LocalCluster` of `workers`
   single-threaded worker processes on this machine, started for the run and
