@@ -21,16 +21,15 @@ from pathlib import Path
 
 from prefect import flow
 
-from flows.label_and_train import config_run_name, flow_run_tags, prepare_methods, publish_to_prefect
-from flows.leftovers import clean_leftovers
-from flows.record import read_history, record_method
+from flows.label_and_train import config_run_name, prepare_methods, publish_to_prefect
+from flows.record import flow_run_id, read_history, record_method, start_flow_run
 from flows.steps import dataset_step, run_trainings
 from otpipe import workspace
 from otpipe.config import load_grid, resolve_config
 from otpipe.data.info import behaviour_score
 from otpipe.data.schema import read_meta
 from otpipe.grid_report import write_grid_report
-from otpipe.tracking import Tracker, code_tags
+from otpipe.tracking import code_tags
 
 DEFAULT_GRID = "conf/grid-cpu.yaml"
 
@@ -50,19 +49,10 @@ def score_curves(runs) -> dict[str, list[list[float]]]:
 @flow(name="benchmark-grid", log_prints=True, flow_run_name=config_run_name("benchmark-grid"))
 def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) -> dict:
     """Run every dataset x method x seed of the grid config and render its report."""
-    from prefect.runtime import flow_run
-
     config_file = resolve_config(config)
     grid = load_grid(config_file, overrides)  # every dataset's pipeline checked before any work
-    tracker = Tracker()
-    clean_leftovers(tracker)  # what a killed run left: its temporary server, its RUNNING MLflow runs
     experiment = f"otpipe/{grid.name}"
-    parent = tracker.start_run(
-        experiment,
-        f"benchmark-grid {time.strftime('%Y-%m-%d %H:%M:%S')}",
-        params=grid.model_dump(),
-        tags={"config_file": str(config_file), "otpipe.flow": "benchmark-grid", **flow_run_tags()},
-    )
+    tracker, parent = start_flow_run("benchmark-grid", experiment, config_file, grid.model_dump())
     try:
         t0 = time.time()
         prepared, failed_datasets = [], []
@@ -82,13 +72,13 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
         print(f"{len(jobs)} trainings submitted ({time.time() - t0:.0f} s of data and labels)")
         outcomes = iter(run_trainings(jobs, grid.runner, fail_fast=False))
 
-        report_dir = workspace.new_report_dir(grid.name, flow_run.id)
+        report_dir = workspace.new_report_dir(grid.name, flow_run_id())
         results = {
             "grid": grid.name,
             "budget": grid.budget,
             "config_file": str(config_file),
             "mlflow_run_id": parent,
-            "prefect_flow_run_id": flow_run.id,
+            "prefect_flow_run_id": flow_run_id(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "commit": code_tags().get("mlflow.source.git.commit"),
             "tables": list(grid.tables),

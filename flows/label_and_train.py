@@ -14,8 +14,7 @@ from pathlib import Path
 
 from prefect import flow
 
-from flows.leftovers import clean_leftovers
-from flows.record import record_method
+from flows.record import flow_run_id, record_method, start_flow_run
 from flows.steps import dataset_step, experts_step, label_step, run_trainings, training_job
 from otpipe import workspace
 from otpipe.config import DEFAULT_CONFIG, PipelineConfig, load_config, resolve_config
@@ -24,18 +23,6 @@ from otpipe.data.schema import read_meta
 from otpipe.io import write_text_atomic
 from otpipe.report import markdown_table, plot_scores
 from otpipe.tracking import Tracker
-
-
-def flow_run_tags() -> dict:
-    """Links from the MLflow parent run back to the Prefect flow run (and deployment)."""
-    from prefect.runtime import deployment, flow_run
-
-    tags = {
-        "prefect.flow_run_id": flow_run.id,
-        "prefect.flow_run_name": flow_run.name,
-        "prefect.deployment": deployment.name,
-    }
-    return {k: v for k, v in tags.items() if v}
 
 
 def config_run_name(flow: str):
@@ -47,12 +34,6 @@ def config_run_name(flow: str):
         return f"{flow} {Path(str(flow_run.parameters.get('config', ''))).stem}"
 
     return name
-
-
-def flow_run_id() -> str | None:
-    from prefect.runtime import flow_run
-
-    return flow_run.id
 
 
 def run_record(cfg: PipelineConfig, config_file: Path, mlflow_run: str, tracker: Tracker) -> dict:
@@ -116,15 +97,8 @@ def label_and_train(config: str = DEFAULT_CONFIG, overrides: dict | None = None)
     """Run every (labeller, learner) pair of the pipeline config on one dataset and its experts."""
     config_file = resolve_config(config)
     cfg = load_config(config_file, overrides)  # every param checked before any work
-    tracker = Tracker()
-    clean_leftovers(tracker)  # what a killed run left: its temporary server, its RUNNING MLflow runs
     experiment = f"otpipe/{cfg.name}"
-    parent = tracker.start_run(
-        experiment,
-        f"label-and-train {time.strftime('%Y-%m-%d %H:%M:%S')}",
-        params=cfg.model_dump(),
-        tags={"config_file": str(config_file), **flow_run_tags()},
-    )
+    tracker, parent = start_flow_run("label-and-train", experiment, config_file, cfg.model_dump())
     try:
         t0 = time.time()
         dataset = dataset_step(cfg)

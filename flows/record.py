@@ -1,4 +1,5 @@
-"""What the flow records in MLflow after its (cached) steps: every run, cache hits too.
+"""What a flow records in MLflow: its parent run, then after its (cached) steps every
+run, cache hits too.
 
 Plain functions, not Prefect tasks: recording must happen on every flow run, and
 MLflow is reached through explicit run ids (`otpipe.tracking.Tracker`).
@@ -8,8 +9,10 @@ from __future__ import annotations
 
 import json
 import tempfile
+import time
 from pathlib import Path
 
+from flows.leftovers import clean_leftovers
 from otpipe.config import Method
 from otpipe.data.schema import META_FILE, read_dataset, read_meta
 from otpipe.params import config_fields
@@ -23,6 +26,39 @@ POLICY_FILE = "policy.safetensors"
 RUN_DIR_TAG = "otpipe.run_dir"
 CACHED_TAG = "otpipe.cached"
 FIRST_RECORDED_TAG = "otpipe.first_recorded_run_id"
+
+
+def start_flow_run(flow: str, experiment: str, config_file: Path, params: dict) -> tuple[Tracker, str]:
+    """The tracker and the MLflow parent run of this flow run, tagged with its config file and
+    linked to the Prefect flow run; first, what a killed run left is cleaned up (its
+    temporary server, its RUNNING MLflow runs)."""
+    tracker = Tracker()
+    clean_leftovers(tracker)
+    parent = tracker.start_run(
+        experiment,
+        f"{flow} {time.strftime('%Y-%m-%d %H:%M:%S')}",
+        params=params,
+        tags={"config_file": str(config_file), "otpipe.flow": flow, **flow_run_tags()},
+    )
+    return tracker, parent
+
+
+def flow_run_tags() -> dict:
+    """Links from the MLflow parent run back to the Prefect flow run (and deployment)."""
+    from prefect.runtime import deployment, flow_run
+
+    tags = {
+        "prefect.flow_run_id": flow_run.id,
+        "prefect.flow_run_name": flow_run.name,
+        "prefect.deployment": deployment.name,
+    }
+    return {k: v for k, v in tags.items() if v}
+
+
+def flow_run_id() -> str | None:
+    from prefect.runtime import flow_run
+
+    return flow_run.id
 
 
 def read_history(run_dir: Path) -> list[dict]:

@@ -16,22 +16,19 @@ with the config file the event names.
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 from prefect import flow
 from prefect.events import DeploymentEventTrigger
 
-from flows.label_and_train import config_run_name, flow_run_tags
-from flows.leftovers import clean_leftovers
-from flows.record import record_method, record_relabel
+from flows.label_and_train import config_run_name
+from flows.record import flow_run_tags, record_method, record_relabel, start_flow_run
 from flows.steps import dataset_step, experts_step, label_step, run_trainings, training_job
 from otpipe import workspace
 from otpipe.config import DEFAULT_CONFIG, load_config, resolve_config
 from otpipe.events import INBOX_RESOURCE, LOGS_ARRIVED
 from otpipe.params import config_fields
 from otpipe.relabel import REWARD_LABELLER, describe, ingest, labels_basis, pipeline_inbox, pipeline_store
-from otpipe.tracking import Tracker
 from tasks.logs import stage_logs
 
 DEFAULT_CRON = "0 * * * *"
@@ -46,8 +43,6 @@ def relabel(config: str = DEFAULT_CONFIG, overrides: dict | None = None, retrain
     method = cfg.relabel_method()
     retrain = cfg.relabel.retrain if retrain is None else retrain
     inbox, store = pipeline_inbox(cfg), pipeline_store(cfg)
-    tracker = Tracker()
-    clean_leftovers(tracker)  # what a killed run left: its temporary server, its RUNNING MLflow runs
     experiment = f"otpipe/{cfg.name}"
     params = {
         "config_file": str(config_file),
@@ -57,12 +52,7 @@ def relabel(config: str = DEFAULT_CONFIG, overrides: dict | None = None, retrain
         "store": str(store.root),
         "retrain": retrain,
     }
-    parent = tracker.start_run(
-        experiment,
-        f"relabel {time.strftime('%Y-%m-%d %H:%M:%S')}",
-        params=params,
-        tags={"config_file": str(config_file), "otpipe.flow": "relabel", **flow_run_tags()},
-    )
+    tracker, parent = start_flow_run("relabel", experiment, config_file, params)
     try:
         dataset = dataset_step(cfg)
         experts = experts_step(dataset, method.experts)
