@@ -24,12 +24,12 @@ from prefect import flow
 from flows.label_and_train import config_run_name, prepare_methods, publish_to_prefect
 from flows.record import flow_run_id, read_history, record_method, start_flow_run
 from flows.steps import dataset_step, run_trainings
+from flows.tracking import code_tags
 from otpipe import workspace
 from otpipe.config import load_grid, resolve_config
 from otpipe.data.info import behaviour_score
 from otpipe.data.schema import read_meta
 from otpipe.grid_report import write_grid_report
-from otpipe.tracking import code_tags
 
 DEFAULT_GRID = "conf/grid-cpu.yaml"
 

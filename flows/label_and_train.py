@@ -16,13 +16,13 @@ from prefect import flow
 
 from flows.record import flow_run_id, record_method, start_flow_run
 from flows.steps import dataset_step, experts_step, label_step, run_trainings, training_job
+from flows.tracking import Tracker
 from otpipe import workspace
 from otpipe.config import DEFAULT_CONFIG, PipelineConfig, load_config, resolve_config
 from otpipe.data.info import behaviour_score
 from otpipe.data.schema import read_meta
 from otpipe.io import write_text_atomic
 from otpipe.report import markdown_table, plot_scores
-from otpipe.tracking import Tracker
 
 
 def config_run_name(flow: str):
@@ -38,7 +38,7 @@ def config_run_name(flow: str):
 
 def run_record(cfg: PipelineConfig, config_file: Path, mlflow_run: str, tracker: Tracker) -> dict:
     """What a report says about the run that made it."""
-    from otpipe.tracking import code_tags
+    from flows.tracking import code_tags
 
     tags = code_tags()
     return {

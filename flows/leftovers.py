@@ -5,7 +5,7 @@ subprocess); killed with SIGKILL, the flow cannot stop it, and the orphan keeps 
 port and its SQLite database for ever.  Its MLflow runs stay RUNNING.  Entry points
 call `clean_leftovers()` first: temporary servers of this Prefect home whose flow
 process is gone are stopped, and MLflow runs of dead processes on this host are
-marked KILLED (`otpipe.tracking.Tracker.end_dead_runs`).  Every flow does this when
+marked KILLED (`flows.tracking.Tracker.end_dead_runs`).  Every flow does this when
 it starts (`clean_leftovers`).
 """
 

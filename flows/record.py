@@ -2,7 +2,7 @@
 run, cache hits too.
 
 Plain functions, not Prefect tasks: recording must happen on every flow run, and
-MLflow is reached through explicit run ids (`otpipe.tracking.Tracker`).
+MLflow is reached through explicit run ids (`flows.tracking.Tracker`).
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ import time
 from pathlib import Path
 
 from flows.leftovers import clean_leftovers
+from flows.tracking import Tracker
 from otpipe.config import Method
 from otpipe.data.schema import META_FILE, read_dataset, read_meta
 from otpipe.params import config_fields
 from otpipe.relabel import RelabelResult
 from otpipe.report import plot_label_diagnostics, plot_learning_curves
-from otpipe.tracking import Tracker
 from tasks.training import read_evaluation
 
 CURVE_KEYS = 4  # learning-curve panels: the first few logged losses

@@ -1,6 +1,6 @@
 """Every import runs downward: the command line -> flows -> tasks -> the library; within the
 library, the base and the data layer below labelling and agents.  Only tasks and flows
-import Prefect; only `otpipe.tracking` imports MLflow.
+import Prefect; only `flows.tracking` imports MLflow.
 
 Imports are read from the source (function-local ones too), so a lazy import cannot
 hide an upward arrow."""
@@ -41,10 +41,10 @@ LAYERS = [
     ("methods", ["otpipe.labelling", "otpipe.agents"]),
     (
         "configs, records, reports",
-        ["otpipe.config", "otpipe.relabel", "otpipe.report", "otpipe.grid_report", "otpipe.tracking"],
+        ["otpipe.config", "otpipe.relabel", "otpipe.report", "otpipe.grid_report"],
     ),
     ("Prefect tasks", ["tasks"]),
-    ("Prefect flows", ["flows"]),
+    ("Prefect flows", ["flows"]),  # flows.tracking, the MLflow glue, among them
     ("command line", ["otpipe.cli"]),
 ]
 
@@ -90,6 +90,6 @@ def test_only_tasks_and_flows_import_prefect_and_only_tracking_imports_mlflow():
                     top = name.split(".")[0]
                     if top in ("prefect", "prefect_dask") and module.startswith("otpipe"):
                         offenders.append(f"{module} imports {name}")
-                    if top == "mlflow" and module != "otpipe.tracking":
+                    if top == "mlflow" and module != "flows.tracking":
                         offenders.append(f"{module} imports {name}")
     assert not offenders, offenders

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from flows import serve
-from otpipe.tracking import PARENT_TAG, Tracker
+from flows.tracking import PARENT_TAG, Tracker
 from tests.helpers import REPO_ROOT, clean_env, free_port, get_json, start, stop, wait_for
 
 pytestmark = pytest.mark.slow

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from otpipe.tracking import Tracker
+from flows.tracking import Tracker
 
 GRID = """
 name: tiny-grid

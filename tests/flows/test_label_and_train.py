@@ -3,8 +3,8 @@
 import json
 from pathlib import Path
 
+from flows.tracking import Tracker
 from otpipe.data.schema import read_dataset
-from otpipe.tracking import Tracker
 
 
 def artifact_mtimes(home: Path) -> dict:

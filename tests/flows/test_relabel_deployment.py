@@ -17,8 +17,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from flows.tracking import Tracker
 from otpipe.data.schema import read_dataset
-from otpipe.tracking import Tracker
 from tests.helpers import clean_env, get_json, start, stop, wait_for, write_log
 
 pytestmark = pytest.mark.slow

@@ -3,8 +3,8 @@
 import textwrap
 from pathlib import Path
 
+from flows.tracking import Tracker
 from otpipe.data.schema import read_dataset
-from otpipe.tracking import Tracker
 from tests.helpers import write_log
 
 CONFIG = """

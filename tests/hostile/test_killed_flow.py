@@ -17,7 +17,7 @@ import psutil
 import pytest
 
 from flows.leftovers import EPHEMERAL_APP, clean_leftovers, orphaned_servers
-from otpipe.tracking import Tracker
+from flows.tracking import Tracker
 
 pytestmark = pytest.mark.slow
 REPO_ROOT = Path(__file__).resolve().parents[2]

@@ -1,4 +1,4 @@
-"""MLflow glue: the only module that imports mlflow.
+"""MLflow glue for the flows: the only module that imports mlflow (the library never does).
 
 Everything goes through `MlflowClient` with explicit run ids, because MLflow's
 active run is thread-local and Prefect runs tasks in worker threads.  With the

@@ -1,4 +1,4 @@
-from otpipe.tracking import Tracker, flatten, tracking_uri
+from flows.tracking import Tracker, flatten, tracking_uri
 
 
 def test_default_store_is_sqlite_under_the_workspace(isolated_home, monkeypatch):
