@@ -7,7 +7,7 @@ import os
 import shutil
 import tempfile
 
-# Before anything imports `tasks` (which points Prefect's results at $OTPIPE_HOME):
+# Before anything imports `flows` (which points Prefect's results at $OTPIPE_HOME):
 # the whole session writes under a temporary workspace, never the developer's.
 _SESSION_HOME = tempfile.mkdtemp(prefix="otpipe-tests-")
 atexit.register(shutil.rmtree, _SESSION_HOME, ignore_errors=True)  # a run leaves no workspace behind
@@ -18,6 +18,11 @@ os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
 os.environ.pop("MLFLOW_TRACKING_URI", None)
 os.makedirs(os.environ["PREFECT_HOME"], exist_ok=True)
+# Many tests compile the same tiny programs (a flow test's trainings and rollouts, again in
+# every flow test, and in the processes they start): XLA's persistent cache, for this
+# session only, compiles each once.  A cached program is the compiled one, bit for bit.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(_SESSION_HOME, "jax-cache"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
 import threading
 
