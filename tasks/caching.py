@@ -237,11 +237,11 @@ def _cache_policy_class():
     return StepCache
 
 
-def cached_step(name: str, *, code: Iterable[str] | None = None, **task_options) -> Callable:
+def cached_step(name: str, **task_options) -> Callable:
     """A Prefect task that runs `fn(out, **inputs)` with `out` its output folder.
 
-    The import closure of `code` is part of the key: by default the module that
-    defines `fn`, so a task module should import only what its tasks run.  `fn` makes
+    The import closure of the module that defines `fn` is part of the key, so a task
+    module should import only what its tasks run.  `fn` makes
     `out` (atomically) and returns what the flow passes on (a path); it is called
     only on a cache miss, so it may assume nothing is cached,
     but should continue what a killed run left in `out` (training resumes).
@@ -254,7 +254,7 @@ def cached_step(name: str, *, code: Iterable[str] | None = None, **task_options)
         if next(iter(signature.parameters)) != "out":
             raise TypeError(f"{fn.__qualname__}: a cached step's first parameter is its output folder, `out`")
         inputs_signature = signature.replace(parameters=list(signature.parameters.values())[1:])
-        step = Step(name, tuple(code) if code is not None else (fn.__module__,), inputs_signature)
+        step = Step(name, (fn.__module__,), inputs_signature)
         policy = _cache_policy_class()(step=step)
 
         @functools.wraps(fn)
