@@ -35,7 +35,7 @@ def expected_action(controller: NumpyPolicy, samples: int) -> generate.Behaviour
     """The collector's action averaged over `samples` draws of the controller's noise."""
 
     def act(obs, waypoint, rng):
-        mean, log_std = controller._forward(controller_input(obs, waypoint))
+        mean, log_std = controller.mean_and_log_std(controller_input(obs, waypoint))
         eps = rng.standard_normal((samples, *mean.shape))
         return np.clip(np.tanh(mean + np.exp(log_std) * eps), -1.0, 1.0).mean(axis=0)
 

@@ -64,7 +64,7 @@ def test_actions_are_the_same_bits_whichever_blas_kernel_computes_them():
     """OpenBLAS picks its matmul kernel by CPU (and a fresh-clone test run got another one
     than a script on the same machine): float32 sums in another order moved a shipped
     walker2d policy's rollout from a return of 3364 to 1081. The policy's actions must not
-    depend on it (`NumpyPolicy._forward`)."""
+    depend on it (`NumpyPolicy.mean_and_log_std`)."""
     script = (
         "import hashlib, numpy as np; from otpipe import policies; "
         "pol = policies.load('walker2d-medium'); "

@@ -63,7 +63,8 @@ class NumpyPolicy:
         policy.act_dim = width if deterministic or policy.log_std is not None else width // 2
         return policy
 
-    def _forward(self, obs: np.ndarray):
+    def mean_and_log_std(self, obs: np.ndarray):
+        """The pre-squash mean and the clipped log std (None for a deterministic policy)."""
         # Float32 values throughout, but every sum and every tanh or exp is taken in float64
         # and rounded to float32. A float32 matmul's last bit follows its summation order,
         # which OpenBLAS picks with its kernel by the CPU (and a fresh-clone pytest run here
@@ -89,11 +90,11 @@ class NumpyPolicy:
         return mean, np.clip(log_std, -5.0, 2.0)
 
     def mean_action(self, obs: np.ndarray) -> np.ndarray:
-        mean, _ = self._forward(obs)
+        mean, _ = self.mean_and_log_std(obs)
         return _tanh(mean)
 
     def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        mean, log_std = self._forward(obs)
+        mean, log_std = self.mean_and_log_std(obs)
         if log_std is None:  # a deterministic policy's sample is its action
             return _tanh(mean)
         noise = _exp(log_std) * rng.standard_normal(mean.shape, dtype=np.float32)
@@ -106,7 +107,7 @@ class NumpyPolicy:
 
 def _tanh(x: np.ndarray) -> np.ndarray:
     """float32 tanh that every CPU computes alike: NumPy's float32 tanh and exp are
-    vectorised per instruction set and may differ in the last bit (see `_forward`)."""
+    vectorised per instruction set and may differ in the last bit (see `mean_and_log_std`)."""
     return np.tanh(x.astype(np.float64)).astype(np.float32)
 
 
