@@ -1,69 +1,30 @@
-"""How learnable the shipped AntMaze controller's data is: its success rate in the evaluation
-env when it acts three ways.
+"""How learnable an AntMaze controller's data is: its success rate in the evaluation env
+acting as the collector, by its mean action and by the collector's expected action
+(`otpipe.antmaze.learnability`, which says what each means).
 
-`python -m benchmarks.antmaze_controller [--dataset antmaze-umaze] [--episodes 20]`
+`python -m benchmarks.antmaze_controller [--dataset antmaze-umaze] [--episodes 20]
+[--controller RUN/snapshots/step_*.safetensors ...]`
 
-Each way drives the ant from the dataset's start cells to its goal with D4RL's waypoint
-planner, within the evaluation env's time limit (700 steps on umaze), and counts the
-episodes that reach the evaluation goal:
+Without `--controller` it measures the shipped controller; with it, each snapshot named
+(a controller run's, to compare them before shipping one).
 
-- `collector`: what the data records, the controller's sampled action plus D4RL's action
-  noise (`generate.controller_behaviour`);
-- `mean action`: the controller's deterministic action, tanh of its mean;
-- `expected action`: the collector's expected action given the state and the waypoint,
-  E[clip(tanh(mean + std * eps))] over `--samples` draws (the action noise has mean 0).
-  A deterministic offline policy that fits the data's actions (BC, or IQL's
-  advantage-weighted regression at a flat advantage) converges to this, without even
-  knowing the waypoint, so it bounds what such a policy can score on the data.
-
-Not part of `make bench` (a minute of MuJoCo rollouts, no speed ratio).
+Not part of `make bench` (a minute of MuJoCo rollouts per controller, no speed ratio).
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
 
-import numpy as np
-
-from otpipe.antmaze import generate
-from otpipe.antmaze.controller import controller_input
-from otpipe.nn.numpy_policy import NumpyPolicy
+from otpipe.antmaze import generate, learnability
+from otpipe.antmaze.controller import ENV_ID
+from otpipe.nn.numpy_policy import NumpyPolicy, load_sac_actor
 
 
-def expected_action(controller: NumpyPolicy, samples: int) -> generate.Behaviour:
-    """The collector's action averaged over `samples` draws of the controller's noise."""
-
-    def act(obs, waypoint, rng):
-        mean, log_std = controller.mean_and_log_std(controller_input(obs, waypoint))
-        eps = rng.standard_normal((samples, *mean.shape))
-        return np.clip(np.tanh(mean + np.exp(log_std) * eps), -1.0, 1.0).mean(axis=0)
-
-    return act
-
-
-def behaviours(controller: NumpyPolicy, samples: int = 16) -> dict[str, generate.Behaviour]:
-    return {
-        "collector": generate.controller_behaviour(controller),
-        "mean action": lambda obs, waypoint, rng: controller.mean_action(controller_input(obs, waypoint)),
-        "expected action": expected_action(controller, samples),
-    }
-
-
-def success_rates(
-    name: str, acting: dict[str, generate.Behaviour], episodes: int, seed: int = 0, env_factory: Callable | None = None
-) -> dict[str, dict]:
-    """Per way of acting, `d4rl_rows`' goal-reaching record of `episodes` episodes of the
-    evaluation's time limit, each way from the same seed (so the same starts)."""
-    spec = generate.dataset_spec(name)
-    out = {}
-    for label, behaviour in acting.items():
-        env = env_factory() if env_factory else None
-        rows = generate.collect(
-            spec, behaviour, episodes * spec.time_limit, seed, episode_steps=spec.time_limit, env=env
-        )
-        out[label] = generate.d4rl_rows(rows, spec.eval_goal(), spec.time_limit)[1]
-    return out
+def load_snapshot(path: str) -> NumpyPolicy:
+    controller = load_sac_actor(path)
+    if controller.metadata.get("env_id") != ENV_ID:
+        raise SystemExit(f"{path}: trained in {controller.metadata.get('env_id')!r}, not in {ENV_ID!r}")
+    return controller
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -72,12 +33,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--samples", type=int, default=16, help="draws per expected action")
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument("--controller", nargs="*", default=[], help="snapshots to measure (default: the shipped one)")
     args = parser.parse_args(argv)
-    rates = success_rates(args.dataset, behaviours(generate.load_controller(), args.samples), args.episodes, args.seed)
+    controllers = {path: load_snapshot(path) for path in args.controller} or {"shipped": generate.load_controller()}
     limit = generate.dataset_spec(args.dataset).time_limit
     print(f"{args.dataset}: episodes reaching the evaluation goal within {limit} steps, of {args.episodes}")
-    for label, record in rates.items():
-        print(f"  {label:<16} {record['reached_eval_goal_in_time']:6.1%}")
+    for name, controller in controllers.items():
+        acting = learnability.ways_of_acting(controller, args.samples)
+        rates = learnability.success_rates(args.dataset, acting, args.episodes, args.seed)
+        print(name)
+        for label, record in rates.items():
+            print(f"  {label:<16} {record['reached_eval_goal_in_time']:6.1%}")
 
 
 if __name__ == "__main__":

@@ -35,8 +35,16 @@ LAYERS = [
     ),
     (
         "data and shared pieces",
-        # the AntMaze generator writes datasets with the shipped controller: data, not base
-        ["otpipe.data", "otpipe.nn", "otpipe.policies", "otpipe.evaluation", "otpipe.antmaze.generate"],
+        # the AntMaze generator writes datasets with the shipped controller (and learnability
+        # rolls the generator's collector out): data, not base
+        [
+            "otpipe.data",
+            "otpipe.nn",
+            "otpipe.policies",
+            "otpipe.evaluation",
+            "otpipe.antmaze.generate",
+            "otpipe.antmaze.learnability",
+        ],
     ),
     ("methods", ["otpipe.labelling", "otpipe.agents"]),
     (

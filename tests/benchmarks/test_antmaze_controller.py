@@ -1,40 +1,24 @@
-"""The AntMaze controller benchmark's ways of acting and its count, on a random controller
-and a teleporting one (the real run rolls the shipped controller out for a minute)."""
+"""The AntMaze controller benchmark measures the snapshots it is given, and refuses one
+trained elsewhere."""
 
-import numpy as np
+import pytest
 
-from benchmarks.antmaze_controller import behaviours, expected_action, success_rates
-from otpipe.antmaze import generate
-from otpipe.antmaze.controller import ENV_ID, controller_input
-from otpipe.antmaze.env import OBS_DIM
-from tests.antmaze.test_generate import exact_umaze, teleporter
+from benchmarks import antmaze_controller
+from otpipe.antmaze.controller import ENV_ID
 from tests.helpers import write_random_policy
 
 
-def random_controller(tmp_path):
-    write_random_policy(tmp_path, generate.CONTROLLER, env=ENV_ID, hidden=(8, 8))
-    return generate.load_controller(tmp_path)
+def test_each_snapshot_named_gets_its_three_rates(tmp_path, capsys):
+    paths = [write_random_policy(tmp_path, f"step_{s:09d}", seed=s, hidden=(8, 8), env=ENV_ID) for s in (1, 2)]
+    antmaze_controller.main(["--episodes", "1", "--samples", "2", *map(str, ["--controller", *paths])])
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "antmaze-umaze: episodes reaching the evaluation goal within 700 steps, of 1"
+    assert [line for line in out if not line.startswith("  ")][1:] == [str(p) for p in paths]
+    assert [line.split()[0] for line in out[2:5]] == ["collector", "mean", "expected"]
+    assert all(line.endswith("0.0%") for line in out if line.startswith("  "))  # a random ant reaches nothing
 
 
-def test_the_expected_action_is_the_noisy_actions_mean_and_shrinks_the_deterministic_one(tmp_path):
-    controller = random_controller(tmp_path)
-    rng = np.random.default_rng(0)
-    obs, waypoint = rng.normal(size=OBS_DIM).astype(np.float32), np.array([3.0, -2.0])
-    expected = expected_action(controller, samples=40_000)(obs, waypoint, np.random.default_rng(1))
-    draws = np.stack([controller.sample(controller_input(obs, waypoint), rng) for _ in range(40_000)])
-    np.testing.assert_allclose(expected, draws.mean(axis=0), atol=0.01)
-    # tanh(m + noise) averages to less than tanh(m) in size: a fit of the data walks weaker
-    deterministic = behaviours(controller)["mean action"](obs, waypoint, rng)
-    assert (np.abs(expected) <= np.abs(deterministic) + 0.01).all()
-    assert np.abs(expected).sum() < np.abs(deterministic).sum()
-
-
-def test_success_rates_count_the_episodes_that_reach_the_goal_within_the_time_limit():
-    still = lambda obs, waypoint, rng: np.zeros(8)  # noqa: E731
-    env = exact_umaze(700)
-    rates = success_rates(
-        "antmaze-umaze", {"teleported": teleporter(env), "still": still}, episodes=1, env_factory=lambda: env
-    )
-    assert rates["teleported"]["reached_eval_goal_in_time"] == 1.0
-    assert rates["still"]["reached_eval_goal_in_time"] == 0.0
-    assert rates["still"]["time_limit"] == 700 and rates["still"]["collector_episodes"] == 1
+def test_a_snapshot_of_another_env_is_refused(tmp_path):
+    hopper = write_random_policy(tmp_path, "hopper-medium")
+    with pytest.raises(SystemExit, match="Hopper-v5.*not in 'AntGoalReaching-v0'"):
+        antmaze_controller.main(["--controller", str(hopper)])
