@@ -1,9 +1,12 @@
+import json
 import types
 
 import numpy as np
 import pytest
 
+from otpipe.agents import behaviour
 from otpipe.agents.behaviour import shortlist
+from otpipe.antmaze import learnability
 from otpipe.antmaze.controller import (
     ENV_ID,
     GOAL_INPUT_NORM,
@@ -16,6 +19,8 @@ from otpipe.antmaze.controller import (
 )
 from otpipe.envs import check_env_id, env_info, make_env
 from otpipe.evaluation import evaluate
+from otpipe.nn.numpy_policy import load_sac_actor
+from tests.helpers import write_random_policy
 
 
 @pytest.fixture
@@ -142,6 +147,38 @@ def test_ship_shortlists_the_latest_of_equally_successful_controllers():
     history = [{"step": s, "normalized_score": v} for s, v in [(25, 60.0), (50, 100.0), (75, 100.0), (100, 90.0)]]
     assert shortlist(history, "controller", size=3) == [75, 50, 100]
     assert shortlist(history, "expert", size=1) == [50]  # unchanged for the locomotion levels
+
+
+def test_the_maze_not_open_ground_picks_the_controller(tmp_path, monkeypatch):
+    # open ground: (step, success %); the maze: the data's expected action's umaze success %
+    open_ground = {25: 60.0, 50: 95.0, 75: 100.0, 100: 90.0, 125: 95.0, 150: 85.0}
+    maze = {50: 20.0, 75: 5.0, 100: 20.0, 125: 10.0}
+    (tmp_path / "history.jsonl").write_text(
+        "".join(json.dumps({"step": s, "normalized_score": v}) + "\n" for s, v in open_ground.items())
+    )
+    for step in open_ground:
+        write_random_policy(tmp_path / "snapshots", f"step_{step:09d}", seed=step, hidden=(8,), env=ENV_ID)
+    step_of = lambda policy: policy.metadata["seed"]  # noqa: E731
+    monkeypatch.setattr(behaviour, "own_env_score", lambda policy, episodes: open_ground[step_of(policy)])
+    monkeypatch.setattr(behaviour, "maze_success", lambda policy, episodes: maze[step_of(policy)])
+    best, selection = behaviour.choose(tmp_path, "controller")
+    assert set(selection["normalized_scores"]) == {50, 75, 100, 125, 150}  # five shortlisted
+    assert set(selection["maze"]["success"]) == {50, 75, 100, 125}  # those meeting the 90 % target
+    assert best == 100  # the maze's best, the later of two equals; open ground's best was 75
+    assert selection["maze"]["dataset"] == "antmaze-umaze" and selection["maze"]["acting_by"] == "expected action"
+
+
+def test_maze_success_rolls_the_expected_action_out_in_umaze_and_gives_percent(tmp_path, monkeypatch):
+    controller = load_sac_actor(write_random_policy(tmp_path, "step_000000001", hidden=(8,), env=ENV_ID))
+    calls = []
+
+    def rates(name, acting, episodes, seed):
+        calls.append((name, sorted(acting), episodes, seed))
+        return {"expected action": {"reached_eval_goal_in_time": 0.25}}
+
+    monkeypatch.setattr(learnability, "success_rates", rates)
+    assert behaviour.maze_success(controller, episodes=4) == 25.0
+    assert calls == [("antmaze-umaze", ["expected action"], 4, behaviour.SELECTION_SEED)]
 
 
 def test_the_progress_term_is_weighted_by_progress_weight():

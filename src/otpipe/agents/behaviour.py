@@ -4,6 +4,13 @@ The run's own evaluations (5 episodes each) shortlist snapshots; the shortlist i
 re-scored on 20 fresh episodes (selection seed), and the chosen actor is scored
 once more on the reporting seed, so the number shipped is not the maximum of the
 numbers looked at.
+
+The AntMaze controller's own env (open ground, one target at a time) only shortlists:
+a controller that reaches its targets there can still collect data whose expected
+action walks nowhere in a maze (`otpipe.antmaze.learnability`), and the offline
+learners fit that expected action. So among the shortlisted snapshots that meet the
+open-ground target the one whose expected action reaches antmaze-umaze's goal most
+often is shipped.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ import json
 import shutil
 from pathlib import Path
 
+from otpipe.antmaze import learnability
 from otpipe.evaluation import evaluate
 from otpipe.io import atomic_path, file_sha256, write_text_atomic
 from otpipe.nn.numpy_policy import load_sac_actor
@@ -20,6 +28,8 @@ from otpipe.nn.numpy_policy import load_sac_actor
 TARGETS = {"expert": (75.0, float("inf")), "medium": (30.0, 60.0), "controller": (90.0, float("inf"))}
 MEDIUM_AIM = 45.0
 SELECTION_SEED, REPORT_SEED = 1, 0
+CONTROLLER_MAZE = "antmaze-umaze"
+CONTROLLER_SHORTLIST = 5
 
 
 def _history(workdir: Path) -> list[dict]:
@@ -41,22 +51,37 @@ def shortlist(history: list[dict], level: str, size: int = 3) -> list[int]:
     return [r["step"] for r in ranked[:size]]
 
 
+def own_env_score(policy, episodes: int) -> float:
+    return evaluate(policy.metadata["env_id"], policy.mean_action, episodes, SELECTION_SEED).normalized_score
+
+
+def maze_success(policy, episodes: int) -> float:
+    """How often the data's expected action reaches `CONTROLLER_MAZE`'s goal, in percent."""
+    acting = {learnability.EXPECTED: learnability.expected_action(policy, samples=16)}
+    record = learnability.success_rates(CONTROLLER_MAZE, acting, episodes, SELECTION_SEED)[learnability.EXPECTED]
+    return 100.0 * record["reached_eval_goal_in_time"]
+
+
 def choose(workdir: str | Path, level: str, episodes: int = 20, size: int = 3) -> tuple[int, dict]:
-    """The snapshot step chosen for `level` and its selection scores."""
+    """The snapshot step chosen for `level` and its selection record."""
     workdir = Path(workdir)
     lo, hi = TARGETS[level]
-    scored = {}
-    for step in shortlist(_history(workdir), level, size):
-        policy = load_sac_actor(_snapshot(workdir, step))
-        scored[step] = evaluate(
-            policy.metadata["env_id"], policy.mean_action, episodes, SELECTION_SEED
-        ).normalized_score
-    if level in ("expert", "controller"):
+    if level == "controller":
+        size = max(size, CONTROLLER_SHORTLIST)
+    policies = {step: load_sac_actor(_snapshot(workdir, step)) for step in shortlist(_history(workdir), level, size)}
+    scored = {step: own_env_score(policy, episodes) for step, policy in policies.items()}
+    selection = {"normalized_scores": scored}
+    if level == "controller":
+        meeting = [s for s in scored if scored[s] >= lo] or [max(scored, key=scored.get)]
+        maze = {step: maze_success(policies[step], episodes) for step in meeting}
+        best = max(maze, key=lambda s: (maze[s], s))  # among equals the longer-trained
+        selection["maze"] = {"dataset": CONTROLLER_MAZE, "acting_by": learnability.EXPECTED, "success": maze}
+    elif level == "expert":
         best = max(scored, key=scored.get)
     else:
         inside = [s for s in scored if lo <= scored[s] <= hi] or list(scored)
         best = min(inside, key=lambda s: abs(scored[s] - MEDIUM_AIM))
-    return best, scored
+    return best, selection
 
 
 def ship(workdir: str | Path, family: str, level: str, out_dir: str | Path, command: str, episodes: int = 20) -> dict:
@@ -81,11 +106,7 @@ def ship(workdir: str | Path, family: str, level: str, out_dir: str | Path, comm
         "hidden": policy.metadata["hidden"],
         "sha256": file_sha256(target),
         "target": {"min": TARGETS[level][0], "max": TARGETS[level][1]},
-        "selection": {
-            "seed": SELECTION_SEED,
-            "episodes": episodes,
-            "normalized_scores": {str(k): v for k, v in selection.items()},
-        },
+        "selection": {"seed": SELECTION_SEED, "episodes": episodes, **selection},  # json writes the step keys as text
         "evaluation": {"seed": REPORT_SEED, **result.as_dict()},
         "learning_curve": [(r["step"], round(r["normalized_score"], 2)) for r in _history(workdir)],
         "command": command,
