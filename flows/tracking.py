@@ -43,7 +43,7 @@ def code_tags() -> dict[str, str]:
     import otpipe
 
     tags = {"otpipe.version": otpipe.__version__}
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[1]  # flows/ is at the top of the checkout
     try:
         commit = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10

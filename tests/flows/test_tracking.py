@@ -1,4 +1,11 @@
-from flows.tracking import Tracker, flatten, tracking_uri
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from flows.tracking import Tracker, code_tags, flatten, tracking_uri
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_default_store_is_sqlite_under_the_workspace(isolated_home, monkeypatch):
@@ -32,3 +39,13 @@ def test_nested_runs_params_and_batched_metrics(isolated_home, tmp_path):
 
 def test_flatten_truncates_long_values():
     assert flatten({"x": "y" * 600})["x"] == "y" * 500
+
+
+def test_runs_record_the_checkouts_commit():
+    # The grid's reports name the commit they ran at from this tag: a part run at
+    # deaab94 said "commit not recorded" once tracking.py moved a folder up and asked git
+    # about the checkout's parent.
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert code_tags()["mlflow.source.git.commit"].removesuffix("-dirty") == head.stdout.strip()
