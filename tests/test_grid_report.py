@@ -72,9 +72,31 @@ def test_the_report_has_every_table_other_methods_and_failures():
     published = load_published()
     text = grid_markdown(RESULTS, published, ["report-table1", "report-table4", "report-table7"])
     assert text.count("#### Table") == 3 and "two datasets, made up" in text
-    assert "Other methods" in text and "iql+uds" in text and "2.0 ± 1.0 (2)" in text
+    assert "Cells no published table shows" in text and "iql+uds" in text and "2.0 ± 1.0 (2)" in text
     assert "- hopper-medium iql+oril: training failed: boom" in text
     assert "Source:" in text
+
+
+def test_cells_on_a_dataset_a_table_has_no_row_for_are_shown_too():
+    # Tables 4 and 7 have no medium-replay rows, the OTR/SEABO table has no 10-demo or TD3+BC column.
+    replay = cell("hopper-medium-replay-v2", iql_true=ok(20.0, 24.0), iql_ot=ok(30.0, 34.0), td3bc_true=ok(40.0, 42.0))
+    replay["methods"]["iql+ot@10demos"] = ok(10.0, 12.0)
+    results = {**RESULTS, "cells": [*RESULTS["cells"], replay]}
+    text = grid_markdown(results, load_published(), ["report-table4", "report-table7", "otr-seabo-locomotion"])
+    other = text.split("#### Cells no published table shows")[1].split("####")[0]
+    rows = {
+        line.strip("|").split("|")[0].strip(): [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in other.splitlines()
+        if line.startswith("| ")
+    }
+    header = rows["dataset"]
+    assert header == ["dataset", "iql+ot@10demos", "iql+true", "td3bc+true"]
+    assert rows["hopper-medium-replay"] == ["hopper-medium-replay", "11.0 ± 1.0 (2)", "above", "41.0 ± 1.0 (2)"]
+    assert rows["hopper-random"] == ["hopper-random", "not run", "5.0 ± 0.0 (2)", "not run"]  # in no table at all
+    assert "hopper-medium" not in rows and "walker2d-medium" not in rows  # all their cells are in tables above
+    locomotion = text.split("#### Locomotion, 1 expert demo")[1].split("####")[0]
+    replay_row = [line for line in locomotion.splitlines() if "medium-replay" in line]
+    assert "22.0 ± 2.0 (2)" in replay_row[0] and "32.0 ± 2.0 (2)" in replay_row[0]  # in its table, not repeated
 
 
 def test_the_mean_curve_keeps_the_steps_every_seed_has():

@@ -97,19 +97,34 @@ def table_markdown(table: Table, cells: Sequence[Mapping]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def other_methods_markdown(cells: Sequence[Mapping], covered: set[str]) -> str:
-    """Methods no rendered table has a column for (optional rows), otpipe's numbers only."""
-    names = sorted({name for cell in cells for name in cell["methods"] if method_id(name) not in covered})
-    if not names:
+def shown_cells(table: Table, cells: Sequence[Mapping]) -> set[tuple[str, str]]:
+    """The (dataset, method id) pairs `table_markdown` puts in a table: its columns, on the
+    datasets it has a published row for."""
+    return {(c["dataset"], column) for c in cells if c["published_as"] in table.rows for column in table.columns}
+
+
+def other_methods_markdown(cells: Sequence[Mapping], shown: set[tuple[str, str]]) -> str:
+    """The cells no rendered table shows, otpipe's numbers only: optional rows, and the
+    methods on a dataset that a table has no published row for (medium-replay's 10-demo
+    and TD3+BC cells: the report's tables 4, 6 and 7 have no medium-replay rows)."""
+    hidden = {
+        (c["dataset"], name) for c in cells for name in c["methods"] if (c["dataset"], method_id(name)) not in shown
+    }
+    if not hidden:
         return ""
+    names = sorted({name for _, name in hidden})
     lines = [
-        "#### Other methods (no published column in these tables)",
+        "#### Cells no published table shows (otpipe's numbers only; `above`: in a table above)",
         "",
         "| dataset | " + " | ".join(names) + " |",
         "|" + "---|" * (len(names) + 1),
     ]
     for cell in cells:
-        lines.append("| " + " | ".join([cell["dataset"]] + [method_cell(cell["methods"].get(n)) for n in names]) + " |")
+        if not any(dataset == cell["dataset"] for dataset, _ in hidden):
+            continue
+        in_a_table = {n for n in cell["methods"] if (cell["dataset"], n) not in hidden}
+        row = ["above" if n in in_a_table else method_cell(cell["methods"].get(n)) for n in names]
+        lines.append("| " + " | ".join([cell["dataset"], *row]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -190,14 +205,14 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     convergence = convergence_markdown(cells)
     if convergence:
         parts += [convergence]
-    covered = set()
+    shown = set()
     for table_id in tables:
         table = published.tables[table_id]
-        covered |= set(table.columns)
+        shown |= shown_cells(table, cells)
         text = table_markdown(table, cells)
         if text:
             parts += [text, f"Source: {published.sources[table.source].citation.strip()}", ""]
-    other = other_methods_markdown(cells, covered)
+    other = other_methods_markdown(cells, shown)
     if other:
         parts += [other]
     failed = [(c["dataset"], name, r["error"]) for c in cells for name, r in c["methods"].items() if r.get("error")]
