@@ -12,8 +12,8 @@ planner, within the evaluation's time limit (700 steps on umaze).
   knowing the waypoint, so it bounds what such a policy can score on the data.
 
 The controller's own training env (open ground, one target at a time) says none of this:
-the shipped controller reaches 90 % of its open-ground targets by its mean action, and
-its data's expected action 12.5 % of umaze's goals (docs/benchmarks.md).
+in 90 % of its open-ground episodes the shipped controller reaches a target by its mean
+action, and its data's expected action reaches 12.5 % of umaze's goals (docs/benchmarks.md).
 """
 
 from __future__ import annotations
