@@ -18,7 +18,7 @@ from otpipe.antmaze.controller import (
     to_heading_frame,
 )
 from otpipe.envs import check_env_id, env_info, make_env
-from otpipe.evaluation import evaluate
+from otpipe.evaluation import EvalResult, evaluate
 from otpipe.nn.numpy_policy import load_sac_actor
 from tests.helpers import write_random_policy
 
@@ -166,6 +166,19 @@ def test_the_maze_not_open_ground_picks_the_controller(tmp_path, monkeypatch):
     assert set(selection["maze"]["success"]) == {50, 75, 100, 125}  # those meeting the 90 % target
     assert best == 100  # the maze's best, the later of two equals; open ground's best was 75
     assert selection["maze"]["dataset"] == "antmaze-umaze" and selection["maze"]["acting_by"] == "expected action"
+
+    # Shipping copies that snapshot and keeps both sets of numbers in its record.
+    (tmp_path / "progress.json").write_text(json.dumps({"step": 150}))
+    reported = EvalResult(ENV_ID, (1.0, 0.0), (400, 1000), 0.0, 1.0)
+    monkeypatch.setattr(behaviour, "evaluate", lambda env_id, policy, episodes, seed: reported)
+    record = behaviour.ship(tmp_path, "antmaze", "controller", tmp_path / "out", command="otpipe policy train ...")
+    shipped = tmp_path / "out" / "antmaze-controller.safetensors"
+    assert record["snapshot_step"] == 100 and load_sac_actor(shipped).metadata["seed"] == 100
+    on_disk = json.loads(shipped.with_suffix(".json").read_text())
+    assert on_disk["selection"]["maze"]["success"] == {"50": 20.0, "75": 5.0, "100": 20.0, "125": 10.0}
+    assert (
+        on_disk["selection"]["normalized_scores"]["150"] == 85.0 and on_disk["evaluation"]["normalized_score"] == 50.0
+    )
 
 
 def test_maze_success_rolls_the_expected_action_out_in_umaze_and_gives_percent(tmp_path, monkeypatch):
