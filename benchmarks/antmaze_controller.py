@@ -16,22 +16,21 @@ from __future__ import annotations
 import argparse
 
 from otpipe.antmaze import generate, learnability
-from otpipe.antmaze.controller import ENV_ID
 from otpipe.nn.numpy_policy import NumpyPolicy, load_sac_actor
 
 
 def load_snapshot(path: str) -> NumpyPolicy:
-    controller = load_sac_actor(path)
-    if controller.metadata.get("env_id") != ENV_ID:
-        raise SystemExit(f"{path}: trained in {controller.metadata.get('env_id')!r}, not in {ENV_ID!r}")
-    return controller
+    try:
+        return generate.checked_controller(load_sac_actor(path), path)
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", default="antmaze-umaze")
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--samples", type=int, default=16, help="draws per expected action")
+    parser.add_argument("--samples", type=int, default=learnability.SAMPLES, help="draws per expected action")
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--controller", nargs="*", default=[], help="snapshots to measure (default: the shipped one)")
     args = parser.parse_args(argv)

@@ -57,7 +57,7 @@ def own_env_score(policy, episodes: int) -> float:
 
 def maze_success(policy, episodes: int) -> float:
     """How often the data's expected action reaches `CONTROLLER_MAZE`'s goal, in percent."""
-    acting = {learnability.EXPECTED: learnability.expected_action(policy, samples=16)}
+    acting = {learnability.EXPECTED: learnability.expected_action(policy)}
     record = learnability.success_rates(CONTROLLER_MAZE, acting, episodes, SELECTION_SEED)[learnability.EXPECTED]
     return 100.0 * record["reached_eval_goal_in_time"]
 

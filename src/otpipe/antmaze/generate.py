@@ -140,7 +140,11 @@ def load_controller(policy_dir: Path | None = None) -> NumpyPolicy:
             f"`otpipe policy train {CONTROLLER_ENV_ID} --workdir runs/{CONTROLLER} --steps 1000000` then "
             f"`otpipe policy ship runs/{CONTROLLER} --family antmaze --level controller`"
         )
-    controller = policies.load(CONTROLLER, policy_dir)
+    return checked_controller(policies.load(CONTROLLER, policy_dir), path)
+
+
+def checked_controller(controller: NumpyPolicy, path: Path | str) -> NumpyPolicy:
+    """`controller` (read from `path`) if it was trained in the controller's env."""
     if controller.metadata.get("env_id") != CONTROLLER_ENV_ID:
         raise ValueError(f"{path}: trained in {controller.metadata.get('env_id')!r}, not in {CONTROLLER_ENV_ID!r}")
     return controller

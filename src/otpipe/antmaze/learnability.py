@@ -27,9 +27,10 @@ from otpipe.antmaze.controller import controller_input
 from otpipe.nn.numpy_policy import NumpyPolicy
 
 EXPECTED = "expected action"
+SAMPLES = 16  # draws per expected action
 
 
-def expected_action(controller: NumpyPolicy, samples: int) -> generate.Behaviour:
+def expected_action(controller: NumpyPolicy, samples: int = SAMPLES) -> generate.Behaviour:
     """The collector's action averaged over `samples` draws of the controller's noise."""
 
     def act(obs, waypoint, rng):
@@ -40,7 +41,7 @@ def expected_action(controller: NumpyPolicy, samples: int) -> generate.Behaviour
     return act
 
 
-def ways_of_acting(controller: NumpyPolicy, samples: int = 16) -> dict[str, generate.Behaviour]:
+def ways_of_acting(controller: NumpyPolicy, samples: int = SAMPLES) -> dict[str, generate.Behaviour]:
     return {
         "collector": generate.controller_behaviour(controller),
         "mean action": lambda obs, waypoint, rng: controller.mean_action(controller_input(obs, waypoint)),
