@@ -1,9 +1,11 @@
 """How learnable an AntMaze controller's data is: its success rate in the evaluation env
 acting as the collector, by its mean action and by the collector's expected action
-(`otpipe.antmaze.learnability`, which says what each means).
+(`otpipe.antmaze.learnability`, which says what each means), and how far away the targets
+of its own open-ground training env were (the quartiles of the distance over its steps by
+its mean action: the waypoint length it was trained for).
 
 `python -m benchmarks.antmaze_controller [--dataset antmaze-umaze] [--episodes 20]
-[--controller RUN/snapshots/step_*.safetensors ...]`
+[--waypoint-norm 3 10] [--controller RUN/snapshots/step_*.safetensors ...]`
 
 Without `--controller` it measures the shipped controller; with it, each snapshot named
 (a controller run's, to compare them before shipping one).
@@ -15,7 +17,10 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from otpipe.antmaze import generate, learnability
+from otpipe.antmaze.controller import GOAL_INPUT_NORM
 from otpipe.nn.numpy_policy import NumpyPolicy, load_sac_actor
 
 
@@ -32,17 +37,25 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--samples", type=int, default=learnability.SAMPLES, help="draws per expected action")
     parser.add_argument("--seed", type=int, default=11)
+    parser.add_argument(
+        "--waypoint-norm", type=float, nargs="*", default=[GOAL_INPUT_NORM], help="waypoint lengths to compare (m)"
+    )
+    parser.add_argument("--open-ground-episodes", type=int, default=6, help="episodes for the target distances")
     parser.add_argument("--controller", nargs="*", default=[], help="snapshots to measure (default: the shipped one)")
     args = parser.parse_args(argv)
     controllers = {path: load_snapshot(path) for path in args.controller} or {"shipped": generate.load_controller()}
     limit = generate.dataset_spec(args.dataset).time_limit
     print(f"{args.dataset}: episodes reaching the evaluation goal within {limit} steps, of {args.episodes}")
     for name, controller in controllers.items():
-        acting = learnability.ways_of_acting(controller, args.samples)
-        rates = learnability.success_rates(args.dataset, acting, args.episodes, args.seed)
         print(name)
-        for label, record in rates.items():
-            print(f"  {label:<16} {record['reached_eval_goal_in_time']:6.1%}")
+        for norm in args.waypoint_norm:
+            acting = learnability.ways_of_acting(controller, args.samples, norm)
+            rates = learnability.success_rates(args.dataset, acting, args.episodes, args.seed)
+            for label, record in rates.items():
+                print(f"  waypoint {norm:g} m  {label:<16} {record['reached_eval_goal_in_time']:6.1%}")
+        distances = learnability.target_distances(controller, args.open_ground_episodes, args.seed)
+        quartiles = "/".join(f"{q:.1f}" for q in np.percentile(distances, [25, 50, 75]))
+        print(f"  open ground: target distance quartiles {quartiles} m over {distances.size} steps")
 
 
 if __name__ == "__main__":

@@ -136,7 +136,8 @@ def test_controller_input_from_a_maze_observation_and_a_waypoint():
     np.testing.assert_allclose(x[27:], np.array([3.0, 4.0]) / 5.0 * GOAL_INPUT_NORM, rtol=1e-6)
     np.testing.assert_array_equal(controller_input(obs, [0.0, 1.0])[27:], [0.0, 0.0])  # no direction: zero
     obs[3:7] = yaw_quaternion(np.pi / 2)  # facing +y: the waypoint (3, 4) away is ahead and to the right
-    np.testing.assert_allclose(controller_input(obs, [3.0, 5.0])[27:], np.array([4.0, -3.0]) * 2.0, atol=1e-5)
+    ahead = controller_input(obs, [3.0, 5.0], norm=10.0)[27:]
+    np.testing.assert_allclose(ahead, np.array([4.0, -3.0]) * 2.0, atol=1e-5)
     batch = controller_input(np.stack([obs, obs]), [[3.0, 5.0], [0.0, 0.0]])
     assert batch.shape == (2, 29) and batch.dtype == np.float32
     with pytest.raises(ValueError, match="29"):

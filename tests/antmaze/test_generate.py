@@ -6,6 +6,7 @@ from typer.testing import CliRunner
 
 from otpipe import policies
 from otpipe.antmaze import generate
+from otpipe.antmaze.controller import GOAL_INPUT_NORM
 from otpipe.antmaze.env import make_antmaze
 from otpipe.antmaze.maze import U_MAZE
 from otpipe.antmaze.rewards import GOAL_RADIUS
@@ -117,6 +118,7 @@ def test_episodes_are_cut_by_the_time_limit_and_the_budget(tmp_path, controller_
     )
     assert ds.meta.env_id == "AntMaze_UMaze-v5" and (ds.meta.obs_dim, ds.meta.act_dim) == (29, 8)
     assert ds.meta.transitions == 250 and ds.meta.source["policies"] == {"controller": "fake-0"}
+    assert ds.meta.source["waypoint_norm"] == GOAL_INPUT_NORM
     # a random network does not walk 24 m: nothing reaches a goal, so only the time limit cuts
     assert ds.episode_bounds()[2].tolist() == [100, 100, 50]
     assert np.flatnonzero(ds.column("timeout")).tolist() == [99, 199, 249] and not ds.column("terminal").any()

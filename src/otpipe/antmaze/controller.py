@@ -22,8 +22,8 @@ AntGoalReaching-v0` trains it with the project's SAC like any other env:
   control and contact costs. D4RL's was
   the negative distance; with Ant-v5's unhealthy termination an all-negative reward makes
   falling over the quickest way to stop losing reward, and the generator always asks for a
-  target 10 m away (`controller_input`), i.e. for a heading to walk at speed, which is what
-  progress rewards;
+  target at a fixed distance (`controller_input`), i.e. for a heading to walk at speed,
+  which is what progress rewards;
 - within 0.5 of the target (`info["success"]`) a new target is drawn around the ant, so an
   episode teaches turning toward new headings, as waypoints demand; 1000 steps, D4RL's
   generator's episode length; Ant-v5 ends it early when the ant is unhealthy (flipped).
@@ -52,9 +52,16 @@ TARGET_RADIUS = (1.0, 10.0)  # D4RL's disk of radius 10, without the innermost m
 # and a first success rate of 20 % at 125k steps, where weight 1 had 0.016 m/s and none at
 # 225k (docs/methods.md#antmaze-data-generation).
 PROGRESS_WEIGHT = 5.0
-# D4RL's generator rescales the relative waypoint to this length before the policy sees it
-# ("normalize the norm of the relative goals to in-distribution values").
-GOAL_INPUT_NORM = 10.0
+# The length the relative waypoint is rescaled to before the controller sees it. D4RL's
+# generator rescaled to 10 ("normalize the norm of the relative goals to in-distribution
+# values") for its controller. This one was trained on targets 1-10 m out, each walked to
+# within 0.5 m, so it mostly saw near ones: the median distance over its open-ground steps
+# is 3.2 m by its mean action (`learnability.target_distances`; 3.3 m at a constant speed),
+# and 10 m is the edge of what it saw. Fed 10, its deterministic action stalls in the maze
+# (stands still mid-corridor for hundreds of steps); fed the in-distribution median it
+# walks, and that deterministic action is what an offline learner fits
+# (docs/benchmarks.md#antmaze-how-learnable-the-generated-data-is).
+GOAL_INPUT_NORM = 3.0
 
 
 def heading(quaternion) -> np.ndarray:
@@ -70,18 +77,18 @@ def to_heading_frame(vector, yaw) -> np.ndarray:
     return np.stack([c * vector[..., 0] + s * vector[..., 1], c * vector[..., 1] - s * vector[..., 0]], axis=-1)
 
 
-def controller_input(maze_observation: np.ndarray, waypoint) -> np.ndarray:
+def controller_input(maze_observation: np.ndarray, waypoint, norm: float = GOAL_INPUT_NORM) -> np.ndarray:
     """The controller's 29 inputs from an AntMaze observation (D4RL's 29-d layout: torso x, y,
     then qpos[2:] with the torso's quaternion at 3:7, then qvel) and the waypoint (x, y) it
     should head for: the ant's state without x, y, then the waypoint relative to the torso
-    scaled to `GOAL_INPUT_NORM` (as D4RL's generator did) in the torso's heading frame."""
+    scaled to `norm` (as D4RL's generator did, to its own value) in the torso's heading frame."""
     obs = np.asarray(maze_observation, np.float32)
     if obs.shape[-1] != OBS_DIM:
         raise ValueError(f"an AntMaze observation has {OBS_DIM} values, got shape {obs.shape}")
     relative = np.asarray(waypoint, np.float32) - obs[..., :2]
-    norm = np.linalg.norm(relative, axis=-1, keepdims=True)
+    length = np.linalg.norm(relative, axis=-1, keepdims=True)
     # A waypoint exactly under the torso has no direction: it is passed on unscaled (zero).
-    scaled = np.where(norm > 0, relative / np.maximum(norm, 1e-12) * GOAL_INPUT_NORM, relative)
+    scaled = np.where(length > 0, relative / np.maximum(length, 1e-12) * norm, relative)
     ahead = to_heading_frame(scaled, heading(obs[..., 3:7]))
     return np.concatenate([obs[..., 2:], ahead.astype(np.float32)], axis=-1)
 

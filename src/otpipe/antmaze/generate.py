@@ -30,7 +30,7 @@ import numpy as np
 
 from otpipe import policies
 from otpipe.antmaze.controller import ENV_ID as CONTROLLER_ENV_ID
-from otpipe.antmaze.controller import controller_input
+from otpipe.antmaze.controller import GOAL_INPUT_NORM, controller_input
 from otpipe.antmaze.env import ANTMAZE_SPECS, make_antmaze
 from otpipe.antmaze.maze import LARGE_MAZE, MEDIUM_MAZE, U_MAZE, Cell, Maze, next_waypoint
 from otpipe.antmaze.rewards import goal_reached, relabel_sparse
@@ -121,12 +121,16 @@ def dataset_spec(name: str) -> AntMazeDataset:
 Behaviour = Callable[[np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
 
 
-def controller_behaviour(controller: NumpyPolicy, noise: float = ACTION_NOISE) -> Behaviour:
-    """D4RL's behaviour: the controller's sampled action toward the waypoint plus Gaussian
-    noise. (D4RL ran rlkit's `exploration/policy`, its stochastic SAC policy.)"""
+def controller_behaviour(
+    controller: NumpyPolicy, noise: float = ACTION_NOISE, waypoint_norm: float = GOAL_INPUT_NORM
+) -> Behaviour:
+    """D4RL's behaviour: the controller's sampled action toward the waypoint (rescaled to
+    `waypoint_norm`) plus Gaussian noise. (D4RL ran rlkit's `exploration/policy`, its
+    stochastic SAC policy.)"""
 
     def act(obs, waypoint, rng):
-        return controller.sample(controller_input(obs, waypoint), rng) + noise * rng.standard_normal(controller.act_dim)
+        features = controller_input(obs, waypoint, waypoint_norm)
+        return controller.sample(features, rng) + noise * rng.standard_normal(controller.act_dim)
 
     return act
 
@@ -278,6 +282,7 @@ def make_antmaze_dataset(
         "d4rl_dataset": name,
         "episode_steps": episode_steps,
         "action_noise": ACTION_NOISE,
+        "waypoint_norm": GOAL_INPUT_NORM,
         "eval_goal": [float(v) for v in spec.eval_goal()],
         "goal_reaching": reaching,
     }

@@ -13,39 +13,49 @@ planner, within the evaluation's time limit (700 steps on umaze).
 
 The controller's own training env (open ground, one target at a time) says none of this:
 in 90 % of its open-ground episodes the shipped controller reaches a target by its mean
-action, and its data's expected action reaches 12.5 % of umaze's goals (docs/benchmarks.md).
+action. What it does say is how far away its targets were (`target_distances`), the
+waypoint length the generator should feed it (`controller.GOAL_INPUT_NORM`): fed D4RL's 10,
+the shipped controller's expected action reached 12.5 % of umaze's goals in 40 episodes;
+fed its own median distance, 3 m, 57.5 % (docs/benchmarks.md#antmaze-how-learnable-the-generated-data-is).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+import gymnasium as gym
 import numpy as np
 
 from otpipe.antmaze import generate
-from otpipe.antmaze.controller import controller_input
+from otpipe.antmaze.controller import ENV_ID, GOAL_INPUT_NORM, controller_input, register
 from otpipe.nn.numpy_policy import NumpyPolicy
 
 EXPECTED = "expected action"
 SAMPLES = 16  # draws per expected action
 
 
-def expected_action(controller: NumpyPolicy, samples: int = SAMPLES) -> generate.Behaviour:
+def expected_action(
+    controller: NumpyPolicy, samples: int = SAMPLES, waypoint_norm: float = GOAL_INPUT_NORM
+) -> generate.Behaviour:
     """The collector's action averaged over `samples` draws of the controller's noise."""
 
     def act(obs, waypoint, rng):
-        mean, log_std = controller.mean_and_log_std(controller_input(obs, waypoint))
+        mean, log_std = controller.mean_and_log_std(controller_input(obs, waypoint, waypoint_norm))
         eps = rng.standard_normal((samples, *mean.shape))
         return np.clip(np.tanh(mean + np.exp(log_std) * eps), -1.0, 1.0).mean(axis=0)
 
     return act
 
 
-def ways_of_acting(controller: NumpyPolicy, samples: int = SAMPLES) -> dict[str, generate.Behaviour]:
+def ways_of_acting(
+    controller: NumpyPolicy, samples: int = SAMPLES, waypoint_norm: float = GOAL_INPUT_NORM
+) -> dict[str, generate.Behaviour]:
     return {
-        "collector": generate.controller_behaviour(controller),
-        "mean action": lambda obs, waypoint, rng: controller.mean_action(controller_input(obs, waypoint)),
-        EXPECTED: expected_action(controller, samples),
+        "collector": generate.controller_behaviour(controller, waypoint_norm=waypoint_norm),
+        "mean action": lambda obs, waypoint, rng: controller.mean_action(
+            controller_input(obs, waypoint, waypoint_norm)
+        ),
+        EXPECTED: expected_action(controller, samples, waypoint_norm),
     }
 
 
@@ -63,3 +73,21 @@ def success_rates(
         )
         out[label] = generate.d4rl_rows(rows, spec.eval_goal(), spec.time_limit)[1]
     return out
+
+
+def target_distances(controller: NumpyPolicy, episodes: int, seed: int = 0, steps: int | None = None) -> np.ndarray:
+    """The distance from the torso to the target at every step of `episodes` open-ground
+    episodes of the controller's training env (`AntGoalReaching-v0`) by its mean action:
+    the distances its training saw, which the maze's rescaled waypoint should look like."""
+    register()
+    env = gym.make(ENV_ID, max_episode_steps=steps) if steps else gym.make(ENV_ID)
+    distances = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed * 1_000_003 + episode)
+        done = False
+        while not done:
+            distances.append(float(np.linalg.norm(obs[-2:])))  # the target in the heading frame
+            obs, _, terminated, truncated, _ = env.step(controller.mean_action(np.asarray(obs, np.float32)))
+            done = terminated or truncated
+    env.close()
+    return np.asarray(distances)
