@@ -10,6 +10,10 @@ its mean action: the waypoint length it was trained for).
 Without `--controller` it measures the shipped controller; with it, each snapshot named
 (a controller run's, to compare them before shipping one).
 
+`--policy RUN/seedN/policy.safetensors ... --data DATASET_DIR` measures instead how closely
+policies learnt from that AntMaze dataset follow its collector's expected action on its
+states (`learnability.policy_fit`), with the shipped controller.
+
 Not part of `make bench` (a minute of MuJoCo rollouts per controller, no speed ratio).
 """
 
@@ -21,7 +25,8 @@ import numpy as np
 
 from otpipe.antmaze import generate, learnability
 from otpipe.antmaze.controller import GOAL_INPUT_NORM
-from otpipe.nn.numpy_policy import NumpyPolicy, load_sac_actor
+from otpipe.data.schema import read_dataset
+from otpipe.nn.numpy_policy import NumpyPolicy, load_actor, load_sac_actor
 
 
 def load_snapshot(path: str) -> NumpyPolicy:
@@ -42,7 +47,11 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--open-ground-episodes", type=int, default=6, help="episodes for the target distances")
     parser.add_argument("--controller", nargs="*", default=[], help="snapshots to measure (default: the shipped one)")
+    parser.add_argument("--policy", nargs="*", default=[], help="learnt policies to compare with the collector")
+    parser.add_argument("--data", help="the AntMaze dataset the --policy ones learnt from")
     args = parser.parse_args(argv)
+    if args.policy:
+        return fit(args.policy, args.data, args.seed)
     controllers = {path: load_snapshot(path) for path in args.controller} or {"shipped": generate.load_controller()}
     limit = generate.dataset_spec(args.dataset).time_limit
     print(f"{args.dataset}: episodes reaching the evaluation goal within {limit} steps, of {args.episodes}")
@@ -56,6 +65,20 @@ def main(argv: list[str] | None = None) -> None:
         distances = learnability.target_distances(controller, args.open_ground_episodes, args.seed)
         quartiles = "/".join(f"{q:.1f}" for q in np.percentile(distances, [25, 50, 75]))
         print(f"  open ground: target distance quartiles {quartiles} m over {distances.size} steps")
+
+
+def fit(policies: list[str], data: str | None, seed: int) -> None:
+    if not data:
+        raise SystemExit("--policy needs --data: the AntMaze dataset the policies learnt from")
+    dataset, controller = read_dataset(data), generate.load_controller()
+    print(f"{data}: learnt deterministic action against the collector's expected action, per joint")
+    for path in policies:
+        numbers = learnability.policy_fit(load_actor(path), controller, dataset, seed=seed)
+        print(
+            f"{path}: mean |difference| {numbers['mean_abs_difference']:.3f}, correlation "
+            f"{numbers['correlation']:.3f}, mean |action| {numbers['mean_abs_policy']:.3f} "
+            f"(collector's expected {numbers['mean_abs_expected']:.3f}) over {numbers['rows']} states"
+        )
 
 
 if __name__ == "__main__":

@@ -6,8 +6,15 @@ import numpy as np
 from otpipe.antmaze import generate
 from otpipe.antmaze.controller import ENV_ID, TARGET_RADIUS, controller_input
 from otpipe.antmaze.env import OBS_DIM
-from otpipe.antmaze.learnability import EXPECTED, expected_action, success_rates, target_distances, ways_of_acting
-from tests.antmaze.test_generate import exact_umaze, teleporter
+from otpipe.antmaze.learnability import (
+    EXPECTED,
+    expected_action,
+    policy_fit,
+    success_rates,
+    target_distances,
+    ways_of_acting,
+)
+from tests.antmaze.test_generate import controller_dir, exact_umaze, teleporter  # noqa: F401 (a fixture)
 from tests.helpers import write_random_policy
 
 
@@ -61,3 +68,29 @@ def test_target_distances_are_the_open_ground_targets_seen_at_each_step(tmp_path
     for first in (distances[0], distances[5]):
         assert TARGET_RADIUS[0] - 0.1 <= first <= TARGET_RADIUS[1] + 0.1
     assert not np.allclose(distances[0], distances[5])
+
+
+class Stub:
+    """A policy or controller whose mean action is `scale` tanh of the ant's first 8 joint
+    angles (which both the maze observation and the controller's input carry), with no noise."""
+
+    def __init__(self, scale: float, reads_controller_input: bool):
+        self.scale, self.offset = scale, 0 if reads_controller_input else 2
+
+    def mean_action(self, obs):
+        return self.scale * np.tanh(obs[self.offset : self.offset + 8])
+
+    def mean_and_log_std(self, features):
+        return np.arctanh(self.mean_action(features)), np.full(8, -30.0)
+
+
+def test_policy_fit_compares_the_learnt_action_with_the_collectors_expected_one(tmp_path, controller_dir):  # noqa: F811
+    data = generate.make_antmaze_dataset("antmaze-umaze", tmp_path / "d", transitions=300, policy_dir=controller_dir)
+    collector = Stub(0.5, reads_controller_input=True)
+    same = policy_fit(Stub(0.5, reads_controller_input=False), collector, data, rows=100)
+    assert same["rows"] == 100 and same["mean_abs_difference"] < 1e-5 and same["correlation"] > 0.9999
+    shrunk = policy_fit(Stub(0.25, reads_controller_input=False), collector, data, rows=100)
+    assert shrunk["correlation"] > 0.9999  # a shrunk action is off in size, not in direction
+    np.testing.assert_allclose(shrunk["mean_abs_policy"], shrunk["mean_abs_expected"] / 2, rtol=1e-5)
+    assert shrunk["mean_abs_difference"] > 0.01
+    assert policy_fit(Stub(0.5, reads_controller_input=False), collector, data, rows=1000)["rows"] == 300

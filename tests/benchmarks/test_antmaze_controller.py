@@ -27,3 +27,8 @@ def test_a_snapshot_of_another_env_is_refused(tmp_path):
     hopper = write_random_policy(tmp_path, "hopper-medium")
     with pytest.raises(SystemExit, match="Hopper-v5.*not in 'AntGoalReaching-v0'"):
         antmaze_controller.main(["--controller", str(hopper)])
+
+
+def test_policies_are_compared_on_the_data_they_learnt_from_or_refused_without_it(tmp_path):
+    with pytest.raises(SystemExit, match="--policy needs --data"):
+        antmaze_controller.main(["--policy", str(tmp_path / "policy.safetensors")])

@@ -28,6 +28,8 @@ import numpy as np
 
 from otpipe.antmaze import generate
 from otpipe.antmaze.controller import ENV_ID, GOAL_INPUT_NORM, controller_input, register
+from otpipe.antmaze.maze import next_waypoint
+from otpipe.data.schema import GOAL_COLUMN, Dataset
 from otpipe.nn.numpy_policy import NumpyPolicy
 
 EXPECTED = "expected action"
@@ -91,3 +93,36 @@ def target_distances(controller: NumpyPolicy, episodes: int, seed: int = 0, step
             done = terminated or truncated
     env.close()
     return np.asarray(distances)
+
+
+def policy_fit(
+    policy: NumpyPolicy, controller: NumpyPolicy, dataset: Dataset, rows: int = 5000, seed: int = 0
+) -> dict[str, float]:
+    """How closely a learnt policy's deterministic action follows the collector's expected
+    action on `rows` of the dataset's states drawn at random. The waypoint is the planner's
+    (without its noise) toward each row's collector goal (`goal` column): what the collector
+    aimed for there. Returns the mean |difference| per joint, their correlation, and the mean
+    |action| of each (a learnt policy that only shrinks the expected action still walks; one
+    that is off by as much as the data's noise need not)."""
+    spec = generate.dataset_spec(dataset.meta.name)
+    rng = np.random.default_rng(seed)
+    picked = rng.choice(dataset.meta.transitions, size=min(rows, dataset.meta.transitions), replace=False)
+    observations = dataset.column("observation")[picked].astype(np.float32)
+    goals = dataset.column(GOAL_COLUMN)[picked]
+    expected = expected_action(controller)
+
+    def waypoint(obs, goal):
+        try:
+            return next_waypoint(spec.maze, obs[:2], spec.maze.xy_to_cell(goal), goal_xy=goal)
+        except ValueError:  # the torso over a wall cell: head for the goal itself
+            return goal
+
+    target = np.stack([expected(obs, waypoint(obs, goal), rng) for obs, goal in zip(observations, goals)])
+    learnt = np.stack([policy.mean_action(obs) for obs in observations])
+    return {
+        "rows": int(picked.size),
+        "mean_abs_difference": float(np.abs(learnt - target).mean()),
+        "correlation": float(np.corrcoef(learnt.ravel(), target.ravel())[0, 1]),
+        "mean_abs_policy": float(np.abs(learnt).mean()),
+        "mean_abs_expected": float(np.abs(target).mean()),
+    }
