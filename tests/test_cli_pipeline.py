@@ -5,6 +5,7 @@ import json
 from typer.testing import CliRunner
 
 from otpipe.cli import app
+from otpipe.data.experts import top_k_episode_ids
 from otpipe.data.schema import read_dataset
 
 runner = CliRunner()
@@ -82,6 +83,40 @@ def test_label_errors(tmp_path):
     )
     assert bad_param.exit_code == 2 and "epsilom" in bad_param.output
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_label_and_train_on_the_command_line_take_the_datasets_familys_settings(tmp_path, make_dataset):
+    maze = make_dataset(lengths=(6, 9, 4, 7, 5), obs_dim=29, act_dim=8, seed=1, env_id="AntMaze_UMaze-v5", name="maze")
+    hopper = make_dataset(name="hop")
+    tiny = ["--steps", "4", "--log-every", "2", "--param", "hidden=[8, 8]", "--param", "batch_size=4"]
+
+    def train(dataset, out, *more):
+        result = runner.invoke(app, ["train", str(dataset), "--out", str(tmp_path / out), *tiny, *more])
+        assert result.exit_code == 0, result.output
+        return json.loads((tmp_path / out / "run.json").read_text())["config"], result.output
+
+    config, output = train(maze, "maze-true")
+    assert (config["expectile"], config["temperature"], config["reward_scaling"]) == (0.9, 10.0, "antmaze")
+    assert "antmaze settings for iql" in output
+    config, _ = train(maze, "maze-said", "--param", "expectile=0.8")
+    assert (config["expectile"], config["temperature"]) == (0.8, 10.0)  # what the user says wins
+    config, output = train(hopper, "hopper")
+    assert (config["expectile"], config["reward_scaling"]) == (0.7, "locomotion") and "settings for" not in output
+
+    labelled = tmp_path / "maze-ot"
+    result = runner.invoke(app, ["label", str(maze), "--out", str(labelled), "--param", "max_iterations=200"])
+    assert result.exit_code == 0, result.output
+    labeller = read_dataset(labelled).meta.labeller
+    assert (labeller["params"]["beta"], labeller["params"]["divide_by_dim"]) == (1.0, False)
+    assert labeller["experts"]["rank_by"] == "antmaze"
+    config, _ = train(labelled, "maze-ot-run")  # OT labels on AntMaze: OTR's scaling and shift
+    assert (config["reward_scaling"], config["reward_bias"]) == ("locomotion", -2.0)
+
+    by_return, by_distance = (top_k_episode_ids(read_dataset(maze), 1, rank) for rank in ("return", "antmaze"))
+    assert by_return != by_distance  # else the next check could not tell the rankings apart
+    result = runner.invoke(app, ["data", "experts", str(maze), "--top-k", "1", "--out", str(tmp_path / "demo")])
+    assert result.exit_code == 0, result.output
+    assert read_dataset(tmp_path / "demo").meta.extra["expert_episode_ids"] == by_distance
 
 
 def test_train_refuses_unlabelled_data(tmp_path, make_dataset):

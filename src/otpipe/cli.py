@@ -65,6 +65,16 @@ def print_json(obj) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, default=float) + "\n")
 
 
+def family_params(family: str, name: str, settings: dict, given: dict) -> dict:
+    """`name`'s params: its dataset family's settings under the user's `--param`s, and a
+    line saying which family settings apply, so that none is applied unseen."""
+    applied = {key: value for key, value in settings.items() if key not in given}
+    if applied:
+        shown = ", ".join(f"{key}={value}" for key, value in applied.items())
+        console.print(f"{family} settings for {name}: {shown} (a --param overrides)")
+    return {**settings, **given}
+
+
 def step_progress(description: str, total: int) -> Progress:
     return Progress(
         TextColumn(description),
@@ -168,14 +178,18 @@ def data_experts(
     dataset: Path,
     out: Path = typer.Option(..., help="the demo dataset folder to create"),
     top_k: int = typer.Option(1, "--top-k", help="how many of DATASET's best episodes"),
-    rank_by: str = typer.Option("return", help="return | antmaze (return / (1e-4 + |start x, y|))"),
+    rank_by: Optional[str] = typer.Option(
+        None, help="return | antmaze (return / (1e-4 + |start x, y|)); default: the dataset family's"
+    ),
     overwrite: bool = typer.Option(False),
 ) -> None:
     """Write DATASET's top-K episodes as a demo dataset (for `train --experts`, `label --experts`)."""
     from otpipe.data.experts import ExpertSpec, select_experts
     from otpipe.data.schema import read_dataset, write_dataset
+    from otpipe.families import settings_of_dataset
 
     with user_errors():
+        rank_by = rank_by or settings_of_dataset(dataset)[1].rank_by
         experts = select_experts(read_dataset(dataset), ExpertSpec(top_k=top_k, rank_by=rank_by))
         write_dataset(out, experts.table, experts.meta, overwrite=overwrite)
     console.print(f"wrote {experts.meta.episodes} expert episodes ({experts.meta.transitions:,} transitions) to {out}")
@@ -271,11 +285,13 @@ def label_cmd(
     overwrite: bool = typer.Option(False),
 ) -> None:
     """Label DATASET's rewards against expert demonstrations."""
+    from otpipe.families import settings_of_dataset
     from otpipe.labelling.label import label_dataset
     from otpipe.params import parse_assignments
 
     with user_errors():
-        params = parse_assignments(param, "--param")
+        family, settings = settings_of_dataset(dataset)
+        params = family_params(family, method, settings.labeller_params(method), parse_assignments(param, "--param"))
         with step_progress(f"labelling with {method}", 0) as progress:
             bar = progress.add_task(method, total=None)
             labelled = label_dataset(
@@ -284,6 +300,7 @@ def label_cmd(
                 method=method,
                 experts=experts,
                 params=params,
+                rank_by=settings.rank_by,
                 overwrite=overwrite,
                 on_shard=lambda done, total: progress.update(bar, completed=done, total=total),
             )
@@ -320,14 +337,16 @@ def train_cmd(
     best tenth of DATASET's episodes by true return, demodice on an unlabeled DATASET
     with --experts."""
     from otpipe.agents.train import train
+    from otpipe.families import labeller_of_dataset, settings_of_dataset
     from otpipe.params import parse_assignments
 
     with user_errors():
         from otpipe.config import learner_config
 
-        config = learner_config(
-            algo, parse_assignments(param, "--param"), steps
-        )  # typed: a bad value fails here, before any output
+        family, settings = settings_of_dataset(dataset)
+        own = settings.learner_params(labeller_of_dataset(dataset), algo)
+        params = family_params(family, algo, own, parse_assignments(param, "--param"))
+        config = learner_config(algo, params, steps)  # typed: a bad value fails here, before any output
         with step_progress(f"training {algo}", steps) as progress:
             task = progress.add_task(algo, total=steps)
             summary = train(
