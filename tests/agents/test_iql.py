@@ -58,6 +58,16 @@ def test_advantage_weights_are_exponential_and_clipped_at_100():
     np.testing.assert_allclose(iql.advantage_weights(q, v, 3.0, 100.0), [1.0, np.exp(3.0), 100.0], rtol=1e-6)
 
 
+def test_weight_spread_counts_how_many_rows_the_weights_learn_from():
+    even = iql.weight_spread(np.zeros(40), 10.0, 100.0)
+    assert even == pytest.approx({"effective_fraction": 1.0, "clipped_fraction": 0.0, "top_share": 0.05})
+    one = iql.weight_spread(np.r_[50.0, np.full(39, -50.0)], 1.0, 1e30)  # one row carries (almost) all
+    assert one["effective_fraction"] == pytest.approx(1 / 40) and one["top_share"] == pytest.approx(1.0)
+    # Half the rows at the clip, half at weight 1: ESS (50 * 20 + 20)^2 / (100^2 * 20 + 20) / 40.
+    half = iql.weight_spread(np.r_[np.full(20, 5.0), np.zeros(20)], 10.0, 100.0)
+    assert half["clipped_fraction"] == 0.5 and half["effective_fraction"] == pytest.approx(2020**2 / 200020 / 40)
+
+
 def test_one_update_moves_the_target_critic_by_tau():
     learner, data = tiny_learner(), random_data()
     start = loop.initial_state(learner, data, seed=5)

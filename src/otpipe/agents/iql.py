@@ -48,6 +48,28 @@ def advantage_weights(q: jnp.ndarray, v: jnp.ndarray, temperature: float, max_we
     return jnp.minimum(jnp.exp(temperature * (q - v)), max_weight)
 
 
+def advantages(state: IQLState, batch: dict, cfg: IQLConfig) -> jnp.ndarray:
+    """min of the target twin Q(s, a) minus V(s) on `batch`: the exponent of the actor's
+    weights over the temperature."""
+    _, critic_net, value_net = networks(batch["action"].shape[-1], cfg)
+    q = critic_net.apply({"params": state.target_critic}, batch["observation"], batch["action"]).min(0)
+    return q - value_net.apply({"params": state.value}, batch["observation"])
+
+
+def weight_spread(adv: np.ndarray, temperature: float, max_weight: float, top: float = 0.05) -> dict[str, float]:
+    """How the actor's weights at `temperature` spread over rows with advantages `adv`:
+    the effective sample size as a fraction of the rows ((sum w)^2 / sum w^2 / n: 1 when
+    all weigh the same, 1/n when one row carries all), the fraction at the clip, and the
+    share of the weight the top `top` fraction of rows carries."""
+    w = np.asarray(advantage_weights(jnp.asarray(adv), 0.0, temperature, max_weight), np.float64)
+    heaviest = np.sort(w)[::-1][: max(1, int(round(top * w.size)))]
+    return {
+        "effective_fraction": float(w.sum() ** 2 / (w**2).sum() / w.size),
+        "clipped_fraction": float(np.mean(w >= max_weight)),
+        "top_share": float(heaviest.sum() / w.sum()),
+    }
+
+
 def networks(act_dim: int, cfg: IQLConfig):
     actor = GaussianPolicy(act_dim, cfg.hidden, state_dependent_std=False, tanh_mean=True)
     return actor, TwinCritic(cfg.hidden), Critic(cfg.hidden)

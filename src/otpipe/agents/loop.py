@@ -293,6 +293,12 @@ def latest_checkpoint(checkpoint_dir: str | Path) -> Path | None:
     return found[0][1] if found else None
 
 
+def load_state(learner: Learner, data: Mapping[str, np.ndarray], seed: int, path: str | Path):
+    """The learner's train state in the checkpoint at `path`, of a run of `seed` on `data`
+    (for looking inside a trained run: its critic, its value function)."""
+    return checkpoint.load(path, _without_steps(_carry(learner, data, seed)))["learner"]
+
+
 def _jsonable(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         obj = dataclasses.asdict(obj)
