@@ -48,6 +48,11 @@ datasets:
         - {labeller: "true", learner: iql}
         - {labeller: ot, learner: iql}
         - {labeller: ot, learner: iql, variant: 10demos, experts: {top_k: 10}}
+        # Not the papers': IQL at temperature 1. At their 10 the actor's weights leave a
+        # ninth of each batch on this generated data and its policies stall; at 1 they learn
+        # (docs/benchmarks.md#antmaze-what-iqls-actor-learns-from)
+        - {labeller: "true", learner: iql, variant: t1, learner_params: {temperature: 1.0}}
+        - {labeller: ot, learner: iql, variant: t1, learner_params: {temperature: 1.0}}
       steps: 200000
       evaluation: {seed: 0, every: 25000, episodes_during: 20}
   - {name: antmaze-medium-play, make: antmaze-medium-play, transitions: 1000000, published_as: antmaze-medium-v0,
