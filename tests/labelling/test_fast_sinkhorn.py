@@ -59,7 +59,10 @@ def test_unstructured_clouds_converge_in_far_fewer_iterations_than_sinkhorn():
     assert bool(fast.converged) and bool(slow.converged)
     assert int(fast.iterations) * 5 < int(slow.iterations)
     np.testing.assert_allclose(P.sum(1), 1 / 100, rtol=1e-4)  # rows exact
-    assert np.abs(P.sum(0) - 1 / 120).sum() <= DEFAULT_THRESHOLD
+    # The solver tests its threshold on float32 sums; this float64 plan, rebuilt from its
+    # potentials, differs from them by float32 rounding (1.036e-6 on one machine's XLA, under
+    # 1e-6 on another's), so the check allows a tenth of the threshold for it.
+    assert np.abs(P.sum(0) - 1 / 120).sum() <= 1.1 * DEFAULT_THRESHOLD
     assert np.abs(P - P_slow).max() < 1e-3 * P_slow.max()
 
 
