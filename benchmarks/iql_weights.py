@@ -20,7 +20,6 @@ import argparse
 import json
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -44,8 +43,7 @@ def run_advantages(run: Path, rows: int, seed: int = 0) -> tuple[np.ndarray, flo
     n = len(data["observation"])
     picked = np.random.default_rng(seed).choice(n, min(rows, n), replace=False)
     batch = {key: jnp.asarray(value[picked]) for key, value in data.items()}
-    adv = jax.jit(iql.advantages, static_argnums=2)(state, batch, learner.config)
-    return np.asarray(adv), learner.config.max_weight
+    return np.asarray(iql.advantages(state, batch, learner.config)), learner.config.max_weight
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -65,6 +65,17 @@ def print_json(obj) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, default=float) + "\n")
 
 
+def dataset_family(dataset: Path):
+    """(family, its settings, the meta) of the dataset folder: its `dataset.json` read as
+    the command reads it anyway, so a missing or broken one fails here with the same error."""
+    from otpipe.data.schema import read_meta
+    from otpipe.families import SETTINGS, family_of_env
+
+    meta = read_meta(dataset)
+    family = family_of_env(meta.env_id)
+    return family, SETTINGS[family], meta
+
+
 def family_params(family: str, name: str, settings: dict, given: dict) -> dict:
     """`name`'s params: its dataset family's settings under the user's `--param`s, and a
     line saying which family settings apply, so that none is applied unseen."""
@@ -186,10 +197,9 @@ def data_experts(
     """Write DATASET's top-K episodes as a demo dataset (for `train --experts`, `label --experts`)."""
     from otpipe.data.experts import ExpertSpec, select_experts
     from otpipe.data.schema import read_dataset, write_dataset
-    from otpipe.families import settings_of_dataset
 
     with user_errors():
-        rank_by = rank_by or settings_of_dataset(dataset)[1].rank_by
+        rank_by = rank_by or dataset_family(dataset)[1].rank_by
         experts = select_experts(read_dataset(dataset), ExpertSpec(top_k=top_k, rank_by=rank_by))
         write_dataset(out, experts.table, experts.meta, overwrite=overwrite)
     console.print(f"wrote {experts.meta.episodes} expert episodes ({experts.meta.transitions:,} transitions) to {out}")
@@ -285,12 +295,11 @@ def label_cmd(
     overwrite: bool = typer.Option(False),
 ) -> None:
     """Label DATASET's rewards against expert demonstrations."""
-    from otpipe.families import settings_of_dataset
     from otpipe.labelling.label import label_dataset
     from otpipe.params import parse_assignments
 
     with user_errors():
-        family, settings = settings_of_dataset(dataset)
+        family, settings, _ = dataset_family(dataset)
         params = family_params(family, method, settings.labeller_params(method), parse_assignments(param, "--param"))
         with step_progress(f"labelling with {method}", 0) as progress:
             bar = progress.add_task(method, total=None)
@@ -337,16 +346,15 @@ def train_cmd(
     best tenth of DATASET's episodes by true return, demodice on an unlabeled DATASET
     with --experts."""
     from otpipe.agents.train import train
-    from otpipe.families import labeller_of_dataset, settings_of_dataset
     from otpipe.params import parse_assignments
 
     with user_errors():
         from otpipe.config import learner_config
 
-        family, settings = settings_of_dataset(dataset)
-        own = settings.learner_params(labeller_of_dataset(dataset), algo)
+        family, settings, meta = dataset_family(dataset)
+        own = settings.learner_params((meta.labeller or {}).get("method", "none"), algo)
         params = family_params(family, algo, own, parse_assignments(param, "--param"))
-        config = learner_config(algo, params, steps)  # typed: a bad value fails here, before any output
+        config = learner_config(algo, params, steps)  # typed: a bad value fails here, before any training
         with step_progress(f"training {algo}", steps) as progress:
             task = progress.add_task(algo, total=steps)
             summary = train(

@@ -68,30 +68,16 @@ def family_of_name(name: str) -> Family:
     return "antmaze" if name.lower().replace("_", "-").startswith("antmaze") else "locomotion"
 
 
-def _dataset_json(path: str | Path) -> dict | None:
-    try:
-        meta = json.loads((Path(path) / "dataset.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return meta if isinstance(meta, dict) else None
+def family_of_env(env_id: str) -> Family:
+    """The family of a gymnasium env id, a namespaced one (`module:AntMaze_UMaze-v5`) too."""
+    return family_of_name(str(env_id).rpartition(":")[2])
 
 
 def family_of_dataset(path: str | Path) -> Family | None:
     """The family of the dataset folder at `path` from its env id, or None when it has
     no readable `dataset.json` yet (a folder a flow is still to write)."""
-    env_id = (_dataset_json(path) or {}).get("env_id")
-    return None if env_id is None else family_of_name(str(env_id).rpartition(":")[2])
-
-
-def labeller_of_dataset(path: str | Path) -> str:
-    """The labeller that wrote the dataset folder at `path` ("none" for a source dataset)."""
-    labeller = (_dataset_json(path) or {}).get("labeller")
-    return str(labeller.get("method", "none")) if isinstance(labeller, dict) else "none"
-
-
-def settings_of_dataset(path: str | Path) -> tuple[Family, FamilySettings]:
-    """The family of the dataset folder at `path` (locomotion where it does not say) and
-    its settings: what `otpipe label` and `otpipe train` put under a user's `--param`s, as
-    a pipeline config puts them under its own."""
-    family = family_of_dataset(path) or "locomotion"
-    return family, SETTINGS[family]
+    try:
+        env_id = json.loads((Path(path) / "dataset.json").read_text())["env_id"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return family_of_env(env_id)
