@@ -22,8 +22,8 @@ $(STAMP): pyproject.toml
 demo: install
 	$(BIN)/otpipe run conf/quickstart.yaml
 
-test: install  # the whole suite, on two workers (a module's tests stay on one: its fixtures are shared)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+test: install  # the whole suite, on two workers (a module's tests stay on one: its fixtures are shared); the 20 slowest tests are listed
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
 
 test-fast: install  # under 2 minutes: no servers, no long rollouts or trainings; then ruff
 	$(BIN)/python -m pytest -q -m "not slow" -n 2

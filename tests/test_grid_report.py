@@ -158,10 +158,20 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
     merged["missing"] = ["halfcheetah-medium"]
     text = grid_markdown(merged, load_published(), merged["tables"])
     assert "- run of 2026-12-16, commit abc, wall 1.0 h, trainings 1.5 h: hopper-medium" in text
+    # A run that gave a row more methods is charged its own cells' trainings only.
+    extra = part("2026-12-18", "def", cell("hopper-medium-v2", demodice=ok(50.0, 52.0)))
+    extra["cells"][0]["methods"]["demodice"]["train_s"] = 1800.0
+    three = grid_markdown(merge_results([first, second, extra]), load_published(), ["report-table1"])
+    assert "commit abc, wall 1.0 h, trainings 1.5 h: hopper-medium" in three
+    assert "commit def, wall 1.0 h, trainings 0.5 h: hopper-medium" in three
     assert "**not run yet**: halfcheetah-medium" in text
-    # A later run may have another budget (more updates for its datasets): both are said.
+    # A later run may have another budget (more updates for its datasets): both are said,
+    # each with the datasets it held; the same budget twice is said once.
     later = {**second, "budget": "b, 150k updates"}
-    assert merge_results([first, later])["budget"] == "b\n\nb, 150k updates"
+    assert merge_results([first, later])["budget"] == (
+        "Runs of hopper-medium: b\n\nRuns of walker2d-medium: b, 150k updates"
+    )
+    assert merge_results([first, second])["budget"] == "b"
     # The same rows as one run over both datasets would give.
     whole = part("2026-12-16", "abc", *merged["cells"])
     table = load_published().tables["report-table1"]

@@ -225,9 +225,18 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     return "\n".join(parts)
 
 
-def training_hours(cells: Sequence[Mapping]) -> float:
-    """The training time its cells' trainings took (`train_s`, which a cached rerun keeps)."""
-    return sum(r.get("train_s") or 0.0 for c in cells for r in c["methods"].values()) / 3600
+def training_hours(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | None = None) -> float:
+    """The training time its cells' trainings took (`train_s`, which a cached rerun keeps);
+    with `methods` (dataset -> method names), only those cells'."""
+    return (
+        sum(
+            r.get("train_s") or 0.0
+            for c in cells
+            for name, r in c["methods"].items()
+            if methods is None or name in methods.get(c["dataset"], ())
+        )
+        / 3600
+    )
 
 
 def _runs_markdown(results: Mapping) -> list[str]:
@@ -240,7 +249,7 @@ def _runs_markdown(results: Mapping) -> list[str]:
             datasets = f": {', '.join(part['datasets'])}" if part.get("datasets") else ""
             lines.append(
                 f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}, "
-                f"trainings {training_hours(cells):.1f} h{datasets}"
+                f"trainings {training_hours(cells, part.get('methods')):.1f} h{datasets}"
             )
     if results.get("missing"):
         lines.append(f"- **not run yet**: {', '.join(results['missing'])}")
@@ -304,18 +313,35 @@ def merge_results(parts: Sequence[Mapping], names: Sequence[str] | None = None) 
                     )
             row["methods"].update(cell["methods"])
     keys = ("date", "commit", "wall_s", "mlflow_run_id", "prefect_flow_run_id", "budget")
-    budgets = list(dict.fromkeys(part.get("budget", "") for part in parts))
     return {
         "grid": first["grid"],
-        "budget": "\n\n".join(budgets),
+        "budget": _budgets_text(parts),
         "tables": first.get("tables", []),
         "cells": list(rows.values()),
         "wall_s": sum(part.get("wall_s") or 0.0 for part in parts),
         "parts": [
-            {"from": name, **{k: part.get(k) for k in keys}, "datasets": [c["dataset"] for c in part["cells"]]}
+            {
+                "from": name,
+                **{k: part.get(k) for k in keys},
+                "datasets": [c["dataset"] for c in part["cells"]],
+                # which cells it made: a row may take its methods from several runs
+                "methods": {c["dataset"]: list(c["methods"]) for c in part["cells"]},
+            }
             for name, part in zip(names, parts)
         ],
     }
+
+
+def _budgets_text(parts: Sequence[Mapping]) -> str:
+    """The runs' budget texts, each once; where they differ, each names the datasets whose
+    runs it held, so that a reader knows which rows had which updates."""
+    datasets: dict[str, list[str]] = {}
+    for part in parts:
+        names = datasets.setdefault(part.get("budget", ""), [])
+        names += [c["dataset"] for c in part["cells"] if c["dataset"] not in names]
+    if len(datasets) == 1:
+        return next(iter(datasets))
+    return "\n\n".join(f"Runs of {', '.join(names)}: {budget}" for budget, names in datasets.items())
 
 
 # ---------------------------------------------------------------- figures
