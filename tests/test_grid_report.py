@@ -126,6 +126,11 @@ def test_the_convergence_section_says_where_iql_on_true_rewards_reaches_the_beha
     assert rows["hopper-random"][-1] == "yes" and "halfcheetah-medium" not in rows
     assert "reached it on 1 of 3 datasets" in text
     assert "Does iql+true reach" in grid_markdown(RESULTS, load_published(), ["report-table1"])
+    # A variant of IQL on the true rewards is the yardstick of its own cells: its own section.
+    variant = {"grid": "g", "cells": [cell("antmaze-umaze-v0", iql_true=below, **{"iql_true@t1": ok(60.0)})]}
+    text = grid_markdown(variant, load_published(), ["report-table1"])
+    assert "Does iql+true reach" in text and "#### Does iql+true@t1 reach" in text
+    assert "iql+true@t1's final score reached it on 1 of 1 datasets" in text
 
 
 def test_figures_are_written(tmp_path):

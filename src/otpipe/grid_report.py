@@ -202,9 +202,12 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
         "otpipe's and the published number exist.",
         "",
     ]
-    convergence = convergence_markdown(cells)
-    if convergence:
-        parts += [convergence]
+    # IQL on the true rewards, and each variant of it a grid adds (AntMaze's temperature-1
+    # cells), since each is the yardstick of its own labels' cells
+    yardsticks = [RATIO[1]] + sorted(
+        {name for c in cells for name in c["methods"] if name.partition("@")[0] == RATIO[1] and name != RATIO[1]}
+    )
+    parts += [text for text in (convergence_markdown(cells, learner) for learner in yardsticks) if text]
     shown = set()
     for table_id in tables:
         table = published.tables[table_id]
