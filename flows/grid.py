@@ -46,6 +46,11 @@ def score_curves(runs) -> dict[str, list[list[float]]]:
     return curves
 
 
+def trained_before(runs, t0: float) -> bool:
+    """Whether every seed's training finished before `t0`: found in the cache by this run."""
+    return all((Path(run_dir) / "run.json").stat().st_mtime < t0 for _, run_dir, _ in runs)
+
+
 @flow(name="benchmark-grid", log_prints=True, flow_run_name=config_run_name("benchmark-grid"))
 def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) -> dict:
     """Run every dataset x method x seed of the grid config and render its report."""
@@ -119,6 +124,7 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
                     "scores": row["scores"],
                     "label_quality": row["label_quality"],
                     "train_s": row["train_s"],
+                    "cached": trained_before(outcome.runs, t0),
                     "curves": score_curves(outcome.runs),
                     "error": None,
                 }

@@ -170,6 +170,13 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
     assert "commit abc, wall 1.0 h, trainings 1.5 h: hopper-medium" in three
     assert "commit def, wall 1.0 h, trainings 0.5 h: hopper-medium" in three
     assert "**not run yet**: halfcheetah-medium" in text
+    # A rerun that found its trainings in the cache says so beside its (short) wall time.
+    extra["cells"][0]["methods"]["demodice"]["cached"] = True
+    rerun = grid_markdown(merge_results([first, second, extra]), load_published(), ["report-table1"])
+    assert "commit def, wall 1.0 h (1 of 1 trainings found in the cache), trainings 0.5 h" in rerun
+    assert "commit abc, wall 1.0 h, trainings 1.5 h" in rerun
+    unrecorded = grid_markdown(merge_results([{**first, "wall_s": None}]), load_published(), ["report-table1"])
+    assert "commit abc, wall time not recorded, trainings 1.5 h" in unrecorded
     # A later run may have another budget (more updates for its datasets): both are said,
     # each with the datasets it held; the same budget twice is said once.
     later = {**second, "budget": "b, 150k updates"}

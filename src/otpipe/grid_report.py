@@ -228,18 +228,18 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     return "\n".join(parts)
 
 
+def _made_by(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | None) -> list[Mapping]:
+    """The results of the cells a run made: all of `cells`, or with `methods` (dataset ->
+    method names) only those."""
+    return [
+        r for c in cells for name, r in c["methods"].items() if methods is None or name in methods.get(c["dataset"], ())
+    ]
+
+
 def training_hours(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | None = None) -> float:
     """The training time its cells' trainings took (`train_s`, which a cached rerun keeps);
     with `methods` (dataset -> method names), only those cells'."""
-    return (
-        sum(
-            r.get("train_s") or 0.0
-            for c in cells
-            for name, r in c["methods"].items()
-            if methods is None or name in methods.get(c["dataset"], ())
-        )
-        / 3600
-    )
+    return sum(r.get("train_s") or 0.0 for r in _made_by(cells, methods)) / 3600
 
 
 def _runs_markdown(results: Mapping) -> list[str]:
@@ -247,12 +247,16 @@ def _runs_markdown(results: Mapping) -> list[str]:
     lines = []
     for part in results.get("parts") or [results]:
         if part.get("date") or part.get("wall_s"):
-            hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "wall time not recorded"
+            hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "time not recorded"
             cells = [c for c in results["cells"] if c["dataset"] in (part.get("datasets") or [c["dataset"]])]
+            made = _made_by(cells, part.get("methods"))
+            # A rerun's wall time is its own: the trainings it found in the cache cost it nothing.
+            cached = sum(1 for r in made if r.get("cached"))
+            reused = f" ({cached} of {len(made)} trainings found in the cache)" if cached else ""
             datasets = f": {', '.join(part['datasets'])}" if part.get("datasets") else ""
             lines.append(
-                f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}, "
-                f"trainings {training_hours(cells, part.get('methods')):.1f} h{datasets}"
+                f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}"
+                f"{reused}, trainings {training_hours(cells, part.get('methods')):.1f} h{datasets}"
             )
     if results.get("missing"):
         lines.append(f"- **not run yet**: {', '.join(results['missing'])}")

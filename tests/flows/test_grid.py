@@ -105,6 +105,11 @@ def test_grid_runs_every_cell_reports_and_resumes_from_its_cache(prefect_harness
         c["methods"]["iql+ot"]["scores"] for c in out["results"]["cells"]
     ]
     assert report.is_file() and Path(again["report"]) != report
+    # Its wall time is the rerun's own, and its report says the trainings came from the cache.
+    assert {r["cached"] for c in out["results"]["cells"] for r in c["methods"].values()} == {False}
+    assert {r["cached"] for c in again["results"]["cells"] for r in c["methods"].values()} == {True}
+    assert "(4 of 4 trainings found in the cache)" in Path(again["report"]).read_text()
+    assert "found in the cache" not in text
     assert json.loads(Path(again["report"]).with_name("results.json").read_text())["grid"] == "tiny-grid"
 
 
