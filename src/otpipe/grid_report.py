@@ -204,9 +204,7 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     ]
     # IQL on the true rewards, and each variant of it a grid adds (AntMaze's temperature-1
     # cells), since each is the yardstick of its own labels' cells
-    yardsticks = [RATIO[1]] + sorted(
-        {name for c in cells for name in c["methods"] if name.partition("@")[0] == RATIO[1] and name != RATIO[1]}
-    )
+    yardsticks = [RATIO[1]] + sorted({name for c in cells for name in c["methods"] if name.startswith(f"{RATIO[1]}@")})
     parts += [text for text in (convergence_markdown(cells, learner) for learner in yardsticks) if text]
     shown = set()
     for table_id in tables:
@@ -236,12 +234,6 @@ def _made_by(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | No
     ]
 
 
-def training_hours(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | None = None) -> float:
-    """The training time its cells' trainings took (`train_s`, which a cached rerun keeps);
-    with `methods` (dataset -> method names), only those cells'."""
-    return sum(r.get("train_s") or 0.0 for r in _made_by(cells, methods)) / 3600
-
-
 def _runs_markdown(results: Mapping) -> list[str]:
     """Which runs made the cells (with their commits, wall times and training times), and what is missing."""
     lines = []
@@ -250,13 +242,15 @@ def _runs_markdown(results: Mapping) -> list[str]:
             hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "time not recorded"
             cells = [c for c in results["cells"] if c["dataset"] in (part.get("datasets") or [c["dataset"]])]
             made = _made_by(cells, part.get("methods"))
+            # the trainings' own time (`train_s`, which a cached rerun keeps)
+            training_h = sum(r.get("train_s") or 0.0 for r in made) / 3600
             # A rerun's wall time is its own: the trainings it found in the cache cost it nothing.
             cached = sum(1 for r in made if r.get("cached"))
             reused = f" ({cached} of {len(made)} trainings found in the cache)" if cached else ""
             datasets = f": {', '.join(part['datasets'])}" if part.get("datasets") else ""
             lines.append(
                 f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}"
-                f"{reused}, trainings {training_hours(cells, part.get('methods')):.1f} h{datasets}"
+                f"{reused}, trainings {training_h:.1f} h{datasets}"
             )
     if results.get("missing"):
         lines.append(f"- **not run yet**: {', '.join(results['missing'])}")
