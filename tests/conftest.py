@@ -23,6 +23,16 @@ os.makedirs(os.environ["PREFECT_HOME"], exist_ok=True)
 # session only, compiles each once.  A cached program is the compiled one, bit for bit.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(_SESSION_HOME, "jax-cache"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# Compiling is most of the suite's time (test_ot.py and test_fast_sinkhorn.py: 170 CPU-s
+# from an empty cache, 33 s from a full one) and the tests' arrays are tiny, so LLVM
+# optimises less: level 1 instead of 3 compiles those two files in 139 CPU-s.  The
+# programs compute the same thing; sums may round differently, which the float
+# tolerances allow (at level 0 DemoDICE's stacked seeds drift from the seed trained
+# alone beyond them: tests/agents/test_stack.py).  A test that starts a process hands
+# it these flags (tests.helpers.with_xla_flags), so both sides of a comparison compile alike.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=1"
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
 import threading
 

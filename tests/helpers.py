@@ -276,6 +276,13 @@ def clean_env(**extra: str) -> dict[str, str]:
     return {**env, **extra}
 
 
+def with_xla_flags(*flags: str, env: dict | None = None) -> dict[str, str]:
+    """`env` (default: this process's) with `flags` added to its XLA_FLAGS, not replacing them."""
+    env = dict(os.environ if env is None else env)
+    env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), *flags]).strip()
+    return env
+
+
 def start(args: list[str], env: dict, log: Path) -> subprocess.Popen:
     """`args` in its own process group (so teardown reaches its children too)."""
     return subprocess.Popen(

@@ -17,7 +17,7 @@ from otpipe.agents import loop
 from otpipe.agents.demodice import DemoDICEConfig
 from otpipe.agents.iql import IQLConfig
 from otpipe.agents.td3bc import TD3BCConfig
-from tests.helpers import OBS_DIM, TINY, losses, random_data, tiny_learner
+from tests.helpers import OBS_DIM, TINY, losses, random_data, tiny_learner, with_xla_flags
 
 SMALL = dict(hidden=(32, 32), batch_size=32)
 
@@ -196,7 +196,7 @@ print("ok")
 
 def test_a_stack_splits_its_seeds_over_several_devices():
     root = Path(__file__).resolve().parents[2]
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env = with_xla_flags("--xla_force_host_platform_device_count=2")
     env["PYTHONPATH"] = os.pathsep.join([str(root / "src"), str(root), env.get("PYTHONPATH", "")])
     done = subprocess.run(
         [sys.executable, "-c", SHARDED], env=env, cwd=root, capture_output=True, text=True, timeout=600

@@ -1,13 +1,13 @@
 """Labels with the episodes split over two (forced host) devices equal one-device labels."""
 
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
 
 from otpipe.labelling.ot import ot_label
+from tests.helpers import with_xla_flags
 
 SCRIPT = """
 import json, sys
@@ -29,7 +29,7 @@ def walks(lengths, seed, dim=4):
 
 def label_on_two_devices(episodes, experts, batches):
     """One labelling per batch size, in one process (a process start and its compiles are most of the time)."""
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    env = {**with_xla_flags("--xla_force_host_platform_device_count=2"), "JAX_PLATFORMS": "cpu"}
     payload = json.dumps([[e.tolist() for e in episodes], [e.tolist() for e in experts], batches])
     command = [sys.executable, "-c", SCRIPT]
     out = subprocess.run(command, input=payload, env=env, capture_output=True, text=True, check=True)

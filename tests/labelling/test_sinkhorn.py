@@ -125,9 +125,11 @@ def test_vmapped_batch_reports_per_problem_iterations():
     a, b = uniform(17), uniform(40)
     outs = jax.jit(jax.vmap(lambda C: Sinkhorn()(C, a, b, EPS)))(Cs)
     singles = [jitted(Sinkhorn())(C, a, b) for C in Cs]
-    assert int(outs.iterations[1]) == 10
+    assert int(outs.iterations[1]) == 10  # its own count, not the batch's largest
     for k, single in enumerate(singles):
-        assert int(outs.iterations[k]) == int(single.iterations)
+        # The batched program may sum in another order, and a solve that crosses the
+        # threshold near a check can then stop one check (10 iterations) earlier or later.
+        assert abs(int(outs.iterations[k]) - int(single.iterations)) <= 10 and bool(outs.converged[k])
         np.testing.assert_allclose(outs.f[k], single.f, atol=1e-6)
 
 
