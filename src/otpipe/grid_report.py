@@ -234,6 +234,15 @@ def _made_by(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | No
     ]
 
 
+def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> str:
+    """A dataset a run held, with the methods it made where other runs made the row's others."""
+    made = list(cell["methods"]) if methods is None else list(methods.get(cell["dataset"], ()))
+    others = [m for m in cell["methods"] if m not in made]
+    if not others:
+        return cell["dataset"]
+    return f"{cell['dataset']} ({', '.join(made) if len(made) <= len(others) else 'all but ' + ', '.join(others)})"
+
+
 def _runs_markdown(results: Mapping) -> list[str]:
     """Which runs made the cells (with their commits, wall times and training times), and what is missing."""
     lines = []
@@ -247,7 +256,9 @@ def _runs_markdown(results: Mapping) -> list[str]:
             # A rerun's wall time is its own: the trainings it found in the cache cost it nothing.
             cached = sum(1 for r in made if r.get("cached"))
             reused = f" ({cached} of {len(made)} trainings found in the cache)" if cached else ""
-            datasets = f": {', '.join(part['datasets'])}" if part.get("datasets") else ""
+            datasets = (
+                f": {', '.join(_row_share(c, part.get('methods')) for c in cells)}" if part.get("datasets") else ""
+            )
             lines.append(
                 f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}"
                 f"{reused}, trainings {training_h:.1f} h{datasets}"
