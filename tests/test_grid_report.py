@@ -180,6 +180,13 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
     extra["cells"][0]["methods"]["demodice"]["cached"] = True
     rerun = grid_markdown(merge_results([first, second, extra]), load_published(), ["report-table1"])
     assert "commit def, wall 1.0 h (1 of 1 trainings found in the cache), trainings 0.5 h" in rerun
+    # The runs are listed oldest first, whatever order they were merged in.
+    backwards = grid_markdown(merge_results([extra, second, first]), load_published(), ["report-table1"])
+    assert [line.split(",")[0] for line in backwards.splitlines() if line.startswith("- run of")] == [
+        "- run of 2026-12-16",
+        "- run of 2026-12-17",
+        "- run of 2026-12-18",
+    ]
     assert "commit abc, wall 1.0 h, trainings 1.5 h" in rerun
     unrecorded = grid_markdown(merge_results([{**first, "wall_s": None}]), load_published(), ["report-table1"])
     assert "commit abc, wall time not recorded, trainings 1.5 h" in unrecorded
@@ -233,7 +240,7 @@ def test_grid_report_command_writes_the_merged_report(tmp_path):
 
     files = []
     for i, c in enumerate(
-        [cell("hopper-medium-v2", iql_true=ok(60.0, 70.0)), cell("walker2d-medium-v2", iql_true=ok(1.0))]
+        [cell("walker2d-medium-v2", iql_true=ok(1.0)), cell("hopper-medium-v2", iql_true=ok(60.0, 70.0))]
     ):
         files.append(tmp_path / f"r{i}.json")
         files[-1].write_text(json.dumps({**part("d", "c", c), "grid": "report-grid-cpu"}))
@@ -244,6 +251,8 @@ def test_grid_report_command_writes_the_merged_report(tmp_path):
     assert result.exit_code == 0, result.output
     merged = json.loads((out / "results.json").read_text())
     assert len(merged["cells"]) == 2 and "halfcheetah-medium" in merged["missing"]
+    # the config's order (hopper before walker2d), not the order the runs are named in
+    assert [c["dataset"] for c in merged["cells"]] == ["hopper-medium", "walker2d-medium"]
     assert "#### Table" in (out / "report.md").read_text() and (out / "scores.png").stat().st_size > 1000
     bad = CliRunner().invoke(app, ["grid-report", str(files[0]), "--out", str(out), "--config", "conf/quickstart.yaml"])
     assert bad.exit_code == 2

@@ -458,7 +458,7 @@ def grid_cmd(
 def grid_report_cmd(
     results: list[Path] = typer.Argument(..., help="results.json files of runs of one grid, each over some datasets"),
     out: Path = typer.Option(..., help="the report folder to write (report.md, results.json, scores.png, curves.png)"),
-    config: Optional[Path] = typer.Option(None, help="the grid config, to list the datasets not run yet"),
+    config: Optional[Path] = typer.Option(None, help="the grid config: its datasets' order, and those not run yet"),
 ) -> None:
     """One report from several runs of a grid (a grid too long for one sitting, run a few
     datasets at a time: `otpipe grid CONFIG --set 'only=[hopper-medium]'`)."""
@@ -477,6 +477,9 @@ def grid_report_cmd(
             tables = list(grid.tables)
             done = {c["dataset"] for c in merged["cells"]}
             merged["missing"] = [d.name for d in grid.datasets if d.name not in done]
+            # rows in the config's order, whichever order the parts ran in
+            order = {d.name: i for i, d in enumerate(grid.datasets)}
+            merged["cells"].sort(key=lambda c: order.get(c["dataset"], len(order)))
         write_grid_report(merged, tables, out)
     console.print(f"report: {out / 'report.md'} ({len(merged['cells'])} datasets)", soft_wrap=True)
 

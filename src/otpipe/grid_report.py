@@ -246,7 +246,8 @@ def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> st
 def _runs_markdown(results: Mapping) -> list[str]:
     """Which runs made the cells (with their commits, wall times and training times), and what is missing."""
     lines = []
-    for part in results.get("parts") or [results]:
+    # oldest first, whatever order the parts were named in (part-10.json sorts before part-2.json)
+    for part in sorted(results.get("parts") or [results], key=lambda p: p.get("date") or ""):
         if part.get("date") or part.get("wall_s"):
             hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "time not recorded"
             cells = [c for c in results["cells"] if c["dataset"] in (part.get("datasets") or [c["dataset"]])]
