@@ -276,9 +276,9 @@ def clean_env(**extra: str) -> dict[str, str]:
     return {**env, **extra}
 
 
-def with_xla_flags(*flags: str, env: dict | None = None) -> dict[str, str]:
-    """`env` (default: this process's) with `flags` added to its XLA_FLAGS, not replacing them."""
-    env = dict(os.environ if env is None else env)
+def with_xla_flags(*flags: str) -> dict[str, str]:
+    """This process's environment with `flags` added to its XLA_FLAGS, not replacing them."""
+    env = dict(os.environ)
     env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), *flags]).strip()
     return env
 

@@ -197,6 +197,7 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
         "Runs of hopper-medium: b\n\nRuns of walker2d-medium: b, 150k updates"
     )
     assert merge_results([first, second])["budget"] == "b"
+    assert merge_results([later, first])["budget"].startswith("Runs of hopper-medium: b\n\n")  # oldest first
     # The same rows as one run over both datasets would give.
     whole = part("2026-12-16", "abc", *merged["cells"])
     table = load_published().tables["report-table1"]

@@ -349,7 +349,7 @@ def _budgets_text(parts: Sequence[Mapping]) -> str:
     """The runs' budget texts, each once; where they differ, each names the datasets whose
     runs it held, so that a reader knows which rows had which updates."""
     datasets: dict[str, list[str]] = {}
-    for part in parts:
+    for part in sorted(parts, key=lambda p: p.get("date") or ""):  # oldest first, as the run lines
         names = datasets.setdefault(part.get("budget", ""), [])
         names += [c["dataset"] for c in part["cells"] if c["dataset"] not in names]
     if len(datasets) == 1:
