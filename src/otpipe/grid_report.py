@@ -246,8 +246,7 @@ def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> st
 def _runs_markdown(results: Mapping) -> list[str]:
     """Which runs made the cells (with their commits, wall times and training times), and what is missing."""
     lines = []
-    # oldest first, whatever order the parts were named in (part-10.json sorts before part-2.json)
-    for part in sorted(results.get("parts") or [results], key=lambda p: p.get("date") or ""):
+    for part in results.get("parts") or [results]:
         if part.get("date") or part.get("wall_s"):
             hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "time not recorded"
             cells = [c for c in results["cells"] if c["dataset"] in (part.get("datasets") or [c["dataset"]])]
@@ -300,6 +299,9 @@ def merge_results(parts: Sequence[Mapping], names: Sequence[str] | None = None) 
     if not parts:
         raise ValueError("no results to merge")
     names = list(names or [f"results {i + 1}" for i in range(len(parts))])
+    # oldest first, whatever order the parts were named in (part-10.json sorts before
+    # part-2.json): the run lines and budget texts read in that order
+    names, parts = zip(*sorted(zip(names, parts), key=lambda named: named[1].get("date") or ""))
     first = parts[0]
     rows: dict[str, dict] = {}
     seen: dict[tuple[str, str], str] = {}
@@ -349,7 +351,7 @@ def _budgets_text(parts: Sequence[Mapping]) -> str:
     """The runs' budget texts, each once; where they differ, each names the datasets whose
     runs it held, so that a reader knows which rows had which updates."""
     datasets: dict[str, list[str]] = {}
-    for part in sorted(parts, key=lambda p: p.get("date") or ""):  # oldest first, as the run lines
+    for part in parts:
         names = datasets.setdefault(part.get("budget", ""), [])
         names += [c["dataset"] for c in part["cells"] if c["dataset"] not in names]
     if len(datasets) == 1:
