@@ -16,6 +16,7 @@ this run, to the parent run and to the Prefect UI as a markdown artifact.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -46,6 +47,12 @@ def score_curves(runs) -> dict[str, list[list[float]]]:
     return curves
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and the children it has waited for, user and system."""
+    times = os.times()
+    return times.user + times.system + times.children_user + times.children_system
+
+
 def trained_before(runs, t0: float) -> bool:
     """Whether every seed's training finished before `t0`: found in the cache by this run."""
     return all((Path(run_dir) / "run.json").stat().st_mtime < t0 for _, run_dir, _ in runs)
@@ -59,7 +66,7 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
     experiment = f"otpipe/{grid.name}"
     tracker, parent = start_flow_run("benchmark-grid", experiment, config_file, grid.model_dump())
     try:
-        t0 = time.time()
+        t0, cpu0 = time.time(), cpu_seconds()
         prepared, failed_datasets = [], []
         for spec, cfg in grid.cells():
             try:
@@ -142,6 +149,10 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
                 }
             )
         results["wall_s"] = time.time() - t0
+        # The work the run did, where wall time also counts the hours it waited for the CPU
+        # (another job beside it at a higher priority). Only the local runner trains in this
+        # process: a Dask cluster's workers' time is not seen from here.
+        results["cpu_s"] = cpu_seconds() - cpu0 if grid.runner.kind == "local" else None
         for path in write_grid_report(results, grid.tables, report_dir):
             tracker.log_artifact(parent, path)
         tracker.log_artifact(parent, config_file)

@@ -188,6 +188,10 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
         "- run of 2026-12-18",
     ]
     assert "commit abc, wall 1.0 h, trainings 1.5 h" in rerun
+    # With its CPU time recorded, the line says it beside the wall time: an hour of wall on
+    # 2 cores that used 0.5 h of CPU waited for the CPU most of that hour.
+    busy = grid_markdown(merge_results([{**first, "cpu_s": 1800.0}]), load_published(), ["report-table1"])
+    assert "commit abc, wall 1.0 h (CPU 0.5 h), trainings 1.5 h" in busy
     unrecorded = grid_markdown(merge_results([{**first, "wall_s": None}]), load_published(), ["report-table1"])
     assert "commit abc, wall time not recorded, trainings 1.5 h" in unrecorded
     # A later run may have another budget (more updates for its datasets): both are said,

@@ -249,6 +249,9 @@ def _runs_markdown(results: Mapping) -> list[str]:
     for part in results.get("parts") or [results]:
         if part.get("date") or part.get("wall_s"):
             hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "time not recorded"
+            if part.get("cpu_s"):
+                # CPU hours well under the cores times the wall hours: the run waited for the CPU
+                hours += f" (CPU {part['cpu_s'] / 3600:.1f} h)"
             cells = [c for c in results["cells"] if c["dataset"] in (part.get("datasets") or [c["dataset"]])]
             made = _made_by(cells, part.get("methods"))
             # the trainings' own time (`train_s`, which a cached rerun keeps)
@@ -327,7 +330,7 @@ def merge_results(parts: Sequence[Mapping], names: Sequence[str] | None = None) 
                         f"{row.get(key)!r}: the methods of one row must share its data and budget"
                     )
             row["methods"].update(cell["methods"])
-    keys = ("date", "commit", "wall_s", "mlflow_run_id", "prefect_flow_run_id", "budget")
+    keys = ("date", "commit", "wall_s", "cpu_s", "mlflow_run_id", "prefect_flow_run_id", "budget")
     return {
         "grid": first["grid"],
         "budget": _budgets_text(parts),

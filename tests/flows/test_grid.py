@@ -75,8 +75,10 @@ def test_grid_runs_every_cell_reports_and_resumes_from_its_cache(prefect_harness
     assert [p[0] for p in cells["walker2d-random"]["methods"]["iql+ot"]["curves"]["seed0"]] == [20]
     assert [p[0] for p in cells["hopper-random"]["methods"]["iql+ot"]["curves"]["seed0"]] == [20, 40]
 
+    assert out["results"]["cpu_s"] > 0  # the local runner trains in this process: its work is counted
     report = Path(out["report"])
     text = report.read_text()
+    assert "(CPU " in text
     assert "Table 1, locomotion" in text and "iql+ot (published)" in text and "tiny: 40 updates" in text
     table1 = text.split("#### Table 1")[1].split("####")[0].splitlines()
     [hopper_row] = [line for line in table1 if line.startswith("| hopper-random |")]
