@@ -53,6 +53,7 @@ datasets:
         # (docs/benchmarks.md#antmaze-what-iqls-actor-learns-from)
         - {labeller: "true", learner: iql, variant: t1, learner_params: {temperature: 1.0}}
         - {labeller: ot, learner: iql, variant: t1, learner_params: {temperature: 1.0}}
+        - {labeller: ot, learner: iql, variant: 10demos-t1, experts: {top_k: 10}, learner_params: {temperature: 1.0}}
       steps: 200000
       evaluation: {seed: 0, every: 25000, episodes_during: 20}
   - {name: antmaze-medium-play, make: antmaze-medium-play, transitions: 1000000, published_as: antmaze-medium-v0,

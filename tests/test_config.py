@@ -165,11 +165,14 @@ def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_loco
         cfg = cells[name]
         methods = {m.name: m for m in cfg.resolved()}
         paper = ["iql+ot", "iql+ot@10demos", "iql+true"]
-        extra = ["iql+ot@t1", "iql+true@t1"] if grid == "conf/grid-cpu.yaml" else []  # temperature 1, not the papers'
+        extra = (
+            ["iql+ot@t1", "iql+ot@10demos-t1", "iql+true@t1"] if grid == "conf/grid-cpu.yaml" else []
+        )  # temperature 1, not the papers'
         assert sorted(methods) == sorted(paper + extra) and cfg.evaluation.episodes == 100
         for name in extra:
             config = methods[name].learner_config
             assert (config.temperature, config.expectile) == (1.0, 0.9)
+            assert methods[name].experts.top_k == (10 if "10demos" in name else 1)
         ot = methods["iql+ot"]
         assert (ot.labeller_config.alpha, ot.labeller_config.beta, ot.labeller_config.divide_by_dim) == (
             5.0,
