@@ -168,11 +168,11 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
     extra["cells"][0]["methods"]["demodice"]["train_s"] = 1800.0
     three = grid_markdown(merge_results([first, second, extra]), load_published(), ["report-table1"])
     # Each of the row's runs names the methods it made.
-    assert "commit abc, wall 1.0 h, trainings 1.5 h: hopper-medium (all but demodice)\n" in three
+    assert "commit abc, wall 1.0 h, trainings 1.5 h: hopper-medium (iql+true, iql+ot)\n" in three
     assert "commit def, wall 1.0 h, trainings 0.5 h: hopper-medium (demodice)\n" in three
     assert "trainings 0.0 h: walker2d-medium\n" in three  # a whole row from one run: its name alone
     most = part("2026-12-18", "def", cell("walker2d-medium-v2", demodice=ok(1.0)))
-    assert "walker2d-medium (all but demodice)\n" in grid_markdown(
+    assert "walker2d-medium (iql+true, iql+ot)\n" in grid_markdown(
         merge_results([first, second, most]), load_published(), ["report-table1"]
     )
     assert "**not run yet**: halfcheetah-medium" in text

@@ -240,7 +240,8 @@ def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> st
     others = [m for m in cell["methods"] if m not in made]
     if not others:
         return cell["dataset"]
-    return f"{cell['dataset']} ({', '.join(made) if len(made) <= len(others) else 'all but ' + ', '.join(others)})"
+    # named, not "all but" the others: a row still missing methods would read as complete
+    return f"{cell['dataset']} ({', '.join(made)})"
 
 
 def _runs_markdown(results: Mapping) -> list[str]:
