@@ -36,15 +36,11 @@ import numpy as np  # noqa: E402
 
 from otpipe.agents import loop  # noqa: E402
 from otpipe.agents.registry import make_learner  # noqa: E402
+from otpipe.devices import cpu_cores, cpu_seconds  # noqa: E402
 
 WIDTHS = (1, 2, 4, 8)
 ROWS, OBS_DIM, ACT_DIM = 100_000, 11, 3  # Hopper's dims
 EXPERTS_PER, EPISODE_LENGTH = 50, 1000  # DemoDICE: an expert row per 50 unlabeled ones, 1000-step episodes
-
-
-def cpu_seconds() -> float:
-    """This process's CPU time (user + system, all threads): what it ran, not what it waited."""
-    return sum(os.times()[:2])
 
 
 def _rate(amount: float, cpu_s: float) -> float:
@@ -175,7 +171,7 @@ def bench(learners: list[str], seconds: float = 1.5, repeats: int = 3) -> dict:
         "backend": jax.default_backend(),
         "device": str(jax.devices()[0]),
         "devices": len(jax.local_devices()),
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "cores": cpu_cores(),
         "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None,
         "matmul_flop_rate": peak,
         "matmul_flop_rate_per_cpu_s": cpu_peak,

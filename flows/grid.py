@@ -16,7 +16,6 @@ this run, to the parent run and to the Prefect UI as a markdown artifact.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from otpipe import workspace
 from otpipe.config import load_grid, resolve_config
 from otpipe.data.info import behaviour_score
 from otpipe.data.schema import read_meta
+from otpipe.devices import cpu_seconds
 from otpipe.grid_report import write_grid_report
 
 DEFAULT_GRID = "conf/grid-cpu.yaml"
@@ -45,12 +45,6 @@ def score_curves(runs) -> dict[str, list[list[float]]]:
         if points:
             curves[f"seed{seed}"] = points
     return curves
-
-
-def cpu_seconds() -> float:
-    """CPU time of this process and the children it has waited for, user and system."""
-    times = os.times()
-    return times.user + times.system + times.children_user + times.children_system
 
 
 def trained_before(runs, t0: float) -> bool:

@@ -165,9 +165,8 @@ def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_loco
         cfg = cells[name]
         methods = {m.name: m for m in cfg.resolved()}
         paper = ["iql+ot", "iql+ot@10demos", "iql+true"]
-        extra = (
-            ["iql+ot@t1", "iql+ot@10demos-t1", "iql+true@t1"] if grid == "conf/grid-cpu.yaml" else []
-        )  # temperature 1, not the papers'
+        # temperature 1, not the papers'
+        extra = ["iql+ot@t1", "iql+ot@10demos-t1", "iql+true@t1"] if grid == "conf/grid-cpu.yaml" else []
         assert sorted(methods) == sorted(paper + extra) and cfg.evaluation.episodes == 100
         for name in extra:
             config = methods[name].learner_config

@@ -27,6 +27,11 @@ def cpu_cores() -> int:
         return os.cpu_count() or 1
 
 
+def cpu_seconds() -> float:
+    """This process's CPU time (user + system, all threads): what it ran, not what it waited."""
+    return sum(os.times()[:2])
+
+
 def use_cpu_cores_as_devices() -> bool:
     """Set the host device count to the usable cores; False when too late or already set."""
     flags = os.environ.get("XLA_FLAGS", "")

@@ -229,16 +229,18 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
 def _made_by(cells: Sequence[Mapping], methods: Mapping[str, Sequence[str]] | None) -> list[Mapping]:
     """The results of the cells a run made: all of `cells`, or with `methods` (dataset ->
     method names) only those."""
-    return [
-        r for c in cells for name, r in c["methods"].items() if methods is None or name in methods.get(c["dataset"], ())
-    ]
+    return [c["methods"][name] for c in cells for name in _made_names(c, methods)]
+
+
+def _made_names(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> list[str]:
+    """The names of the methods of `cell` that a run made (`methods` as for `_made_by`)."""
+    return [name for name in cell["methods"] if methods is None or name in methods.get(cell["dataset"], ())]
 
 
 def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> str:
     """A dataset a run held, with the methods it made where other runs made the row's others."""
-    made = list(cell["methods"]) if methods is None else list(methods.get(cell["dataset"], ()))
-    others = [m for m in cell["methods"] if m not in made]
-    if not others:
+    made = _made_names(cell, methods)
+    if len(made) == len(cell["methods"]):
         return cell["dataset"]
     # named, not "all but" the others: a row still missing methods would read as complete
     return f"{cell['dataset']} ({', '.join(made)})"
