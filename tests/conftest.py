@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import shutil
+import sqlite3
 import tempfile
 
 # Before anything imports `flows` (which points Prefect's results at $OTPIPE_HOME):
@@ -42,11 +44,35 @@ from otpipe.data.schema import DatasetMeta, make_table, write_dataset
 from tests.helpers import RangeServer, random_transitions  # helpers also registers the Toy-v0 env
 
 
+@pytest.fixture(scope="session")
+def empty_mlflow_store(tmp_path_factory):
+    """An MLflow store with its tables made and nothing recorded, made once a worker.
+
+    MLflow makes a new SQLite store's tables by running its schema migrations, about 7 s
+    here, and every test that records starts from a store of its own: a copy of this one
+    is the same empty store in milliseconds."""
+    from flows.tracking import Tracker
+
+    db = tmp_path_factory.mktemp("mlflow-store") / "mlflow.db"
+    Tracker(f"sqlite:///{db}")
+    return db
+
+
 @pytest.fixture(autouse=True)
-def isolated_home(tmp_path, monkeypatch):
-    """Each test gets its own OTPIPE_HOME so caches never leak between tests."""
-    home = tmp_path / "otpipe-home"
+def isolated_home(tmp_path_factory, monkeypatch, empty_mlflow_store):
+    """Each test gets its own OTPIPE_HOME so caches never leak between tests, with an
+    empty MLflow store in it (where Tracker would make one).  Beside the test's tmp_path,
+    not in it: tests that check their tmp_path for leftovers find it empty."""
+    home = tmp_path_factory.mktemp("otpipe-home")
     monkeypatch.setenv("OTPIPE_HOME", str(home))
+    db = home / "mlflow.db"
+    shutil.copyfile(empty_mlflow_store, db)
+    with contextlib.closing(sqlite3.connect(db)) as store, store:
+        # MLflow's "Default" experiment keeps the artifact root it was made with: this home's.
+        store.execute(
+            "UPDATE experiments SET artifact_location = ? WHERE name = 'Default'",
+            (f"{(home / 'mlflow-artifacts').as_uri()}/0",),
+        )
     # MLflow's process-wide tracking URI (mlflow.set_tracking_uri sets it) must not carry a
     # test's store into the next test.
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)

@@ -56,6 +56,7 @@ def test_served_deployment_runs_from_the_cli_and_records_in_mlflow(
         PREFECT_API_URL=url,
         OTPIPE_HOME=str(isolated_home),
         PREFECT_HOME=str(isolated_home / "prefect"),
+        PREFECT_RUNNER_POLL_FREQUENCY="1",  # picks the run up within a second, not ten
         OTPIPE_RELABEL_CRON="0 0 1 1 *",  # the served relabel/scheduled must not fire during the test
     )
     serve_log = tmp_path / "serve.log"
@@ -146,7 +147,10 @@ def test_prefect_deploy_and_a_process_worker_run_a_deployment(prefect_server, ti
     assert deployment["pull_steps"][0]["prefect.deployments.steps.set_working_directory"]["directory"] == str(REPO_ROOT)
 
     worker_env = clean_env(
-        PREFECT_API_URL=url, OTPIPE_HOME=str(isolated_home), PREFECT_HOME=str(isolated_home / "prefect")
+        PREFECT_API_URL=url,
+        OTPIPE_HOME=str(isolated_home),
+        PREFECT_HOME=str(isolated_home / "prefect"),
+        PREFECT_WORKER_QUERY_SECONDS="1",  # picks the run up within a second, not ten
     )
     worker_log = tmp_path / "worker.log"
     worker = start(
