@@ -134,8 +134,10 @@ def record_method(
     tracker.log_artifact(
         method_run, plot_learning_curves(histories, keys, report_dir / f"{name.replace('/', '-')}-curves.png")
     )
-    # The training's own wall time (the seeds train together), whether or not this run made it.
-    train_s = max(json.loads((Path(run_dir) / "run.json").read_text())["wall_s"] for _, run_dir, _ in runs)
+    # The training's own time, whether or not this run made it: a stack's seeds train
+    # together, stacks one after another add up, and a resumed stack counts every stretch.
+    summaries = [json.loads((Path(run_dir) / "run.json").read_text()) for _, run_dir, _ in runs]
+    train_s = sum({tuple(s.get("stacked_with") or [s["seed"]]): s["train_s"] for s in summaries}.values())
     tracker.log_metrics(method_run, {"normalized_score_mean": sum(scores) / len(scores), "train_s": train_s})
     tracker.end_run(method_run)
     return {

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -95,10 +96,26 @@ def test_a_stack_resumes_bit_for_bit_and_reports_every_seed(tmp_path):
     assert sorted(logged[0]["seeds"]) == [0, 5] and logged[0]["time/updates_per_s"] > 0
     assert logged[-1]["seeds"][5] == full.histories[5][-1]
 
+    crash = crash_at(30)
+
+    def slow_then_crash(record):  # a first stretch of over a second before step 20's record
+        if record["step"] == 10:
+            time.sleep(1.0)
+        crash(record)
+
     with pytest.raises(Interrupted):
-        loop.train_stack(learner, data, 40, checkpoint_dirs=dirs(tmp_path / "b", [0, 5]), on_log=crash_at(30), **kwargs)
+        loop.train_stack(
+            learner, data, 40, checkpoint_dirs=dirs(tmp_path / "b", [0, 5]), on_log=slow_then_crash, **kwargs
+        )
+    t0 = time.perf_counter()
     resumed = loop.train_stack(learner, data, 40, checkpoint_dirs=dirs(tmp_path / "b", [0, 5]), **kwargs)
+    call_s = time.perf_counter() - t0
     assert resumed.resumed_at == 20 and full.resumed_at == 0
+    # The training's time counts the stretch before the interruption (step 20's record,
+    # which the checkpoint carries), not this call's alone.
+    elapsed = [r[loop.ELAPSED] for r in resumed.histories[0]]
+    assert elapsed == sorted(elapsed) and elapsed[1] > 1.0
+    assert resumed.elapsed_s > call_s and resumed.elapsed_s >= elapsed[-1]
     for seed in (0, 5):
         for path, value in named_leaves(full.states[seed]).items():
             np.testing.assert_array_equal(named_leaves(resumed.states[seed])[path], value, err_msg=path)

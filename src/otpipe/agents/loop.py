@@ -55,6 +55,7 @@ from otpipe.agents.learner import Batch, Learner
 
 History = list[dict[str, float]]
 EvalFn = Callable[[int, Any, int], Mapping[str, float]]  # (seed, train state, step) -> metrics
+ELAPSED = "time/elapsed_s"  # a history record's: the training's time since step 0, resumes included
 
 
 class TrainingDiverged(RuntimeError):
@@ -69,6 +70,7 @@ class StackRun:
     histories: dict[int, History]  # seed -> every record since step 0, resumed ones included
     resumed_at: int  # the step this call started from: 0, or that of the checkpoints it resumed
     chunk_rates: list[float]  # each seed's updates/s in every chunk this call ran (the first compiles)
+    elapsed_s: float = 0.0  # the training's time since step 0: this call's and the resumed stretches'
 
 
 # ---------------------------------------------------------------- stacks of seeds
@@ -413,7 +415,8 @@ def train_stack(
 
     A seed's history has one record
     per chunk of `log_every` updates (the last chunk may be shorter):
-    `{"step": ..., <mean of each metric over the chunk>, "time/updates_per_s"}` plus
+    `{"step": ..., <mean of each metric over the chunk>, "time/updates_per_s",
+    "time/elapsed_s" (since step 0, resumed stretches included)}` plus
     whatever `eval_fn(seed, state, step)` returns at every `eval_every` steps and at
     the end.  `on_log` gets, after every chunk, `{"step", "time/updates_per_s" (each
     seed's), "seeds": {seed: its new history record}}`.
@@ -447,6 +450,10 @@ def train_stack(
             directory.mkdir(parents=True, exist_ok=True)
         carries, step, histories = _resume(dirs, carries, steps, runs)
     resumed_at, rates = step, []
+    # The time of the stretches before a resume, from the history the checkpoints carry
+    # (none in checkpoints written before the history recorded it).
+    before = histories[seeds[0]][-1].get(ELAPSED, 0.0) if histories[seeds[0]] else 0.0
+    t_start = time.perf_counter()
     stack, device = place(stack_seeds([carries[seed] for seed in seeds]), host)
 
     def due(every: int | None) -> bool:
@@ -465,8 +472,10 @@ def train_stack(
         # Copies, not views: the stack's buffers are donated to the next chunk.
         host_stack = jax.tree_util.tree_map(np.array, stack) if evaluate or save else None
         records = {}
+        so_far = before + time.perf_counter() - t_start
         for i, seed in enumerate(seeds):
             record = {"step": step, **{k: float(v[i]) for k, v in metrics.items()}, "time/updates_per_s": n / elapsed}
+            record[ELAPSED] = so_far
             if evaluate:
                 record.update({k: float(v) for k, v in eval_fn(seed, seed_of(host_stack, i)["learner"], step).items()})
             histories[seed].append(record)
@@ -476,7 +485,8 @@ def train_stack(
         if on_log is not None:
             on_log({"step": step, "time/updates_per_s": n / elapsed, "seeds": records})
     final = jax.tree_util.tree_map(np.array, stack)
-    return StackRun({seed: seed_of(final, i)["learner"] for i, seed in enumerate(seeds)}, histories, resumed_at, rates)
+    states = {seed: seed_of(final, i)["learner"] for i, seed in enumerate(seeds)}
+    return StackRun(states, histories, resumed_at, rates, before + time.perf_counter() - t_start)
 
 
 def train_offline(

@@ -99,6 +99,7 @@ def _write_run(
     write_text_atomic(run_dir / HISTORY_FILE, "".join(json.dumps(r) + "\n" for r in history))
     updates = steps - result.resumed_at
     rates = result.chunk_rates
+    info = {**info, "train_s": result.elapsed_s}  # a resumed training's whole time, not its last stretch
     summary = {
         "algo": learner.name,
         "config": meta["config"],
@@ -110,7 +111,7 @@ def _write_run(
         "resumed_at": result.resumed_at,
         "updates_this_run": updates,
         **info,  # wall and training time, stacking and fusing
-        "updates_per_s": updates / info["train_s"] if updates else None,
+        "updates_per_s": updates / info["train_s_this_run"] if updates else None,
         # Without the first chunk, which includes compilation.
         "steady_updates_per_s": float(np.median(rates[1:])) if len(rates) > 1 else None,
         "final": history[-1] if history else None,
@@ -185,7 +186,7 @@ def _train_runs(
             fused=fused,
         )
         now = time.perf_counter()
-        info = {"wall_s": now - t_start, "train_s": now - t_train, "stacked_with": group, "fused": fused}
+        info = {"wall_s": now - t_start, "train_s_this_run": now - t_train, "stacked_with": group, "fused": fused}
         for seed in group:
             summaries[seed] = _write_run(run_dirs[seed], learner, dataset, experts, result, seed, steps, info)
     release_compiled_programs()  # a process training run after run (a grid) keeps every program otherwise
