@@ -176,6 +176,12 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
         merge_results([first, second, most]), load_published(), ["report-table1"]
     )
     assert "**not run yet**: halfcheetah-medium" in text
+    # A whole row from one run, but the config has methods the row still lacks: the run
+    # line names what it made, and the report what is missing.
+    merged["missing_methods"] = {"walker2d-medium": ["demodice"]}
+    lacking = grid_markdown(merged, load_published(), merged["tables"])
+    assert "trainings 0.0 h: walker2d-medium (iql+true, iql+ot)\n" in lacking
+    assert "- **methods not run yet**: walker2d-medium (demodice)\n" in lacking
     # A rerun that found its trainings in the cache says so beside its (short) wall time.
     extra["cells"][0]["methods"]["demodice"]["cached"] = True
     rerun = grid_markdown(merge_results([first, second, extra]), load_published(), ["report-table1"])
@@ -256,6 +262,9 @@ def test_grid_report_command_writes_the_merged_report(tmp_path):
     assert result.exit_code == 0, result.output
     merged = json.loads((out / "results.json").read_text())
     assert len(merged["cells"]) == 2 and "halfcheetah-medium" in merged["missing"]
+    # the config's methods each row lacks, in the config's order
+    assert merged["missing_methods"]["hopper-medium"][:3] == ["iql+ot", "iql+oril", "demodice+none"]
+    assert "walker2d-medium (iql+ot, iql+oril" in (out / "report.md").read_text()
     # the config's order (hopper before walker2d), not the order the runs are named in
     assert [c["dataset"] for c in merged["cells"]] == ["hopper-medium", "walker2d-medium"]
     assert "#### Table" in (out / "report.md").read_text() and (out / "scores.png").stat().st_size > 1000

@@ -475,8 +475,14 @@ def grid_report_cmd(
             if grid.name != merged["grid"]:
                 raise ValueError(f"{config}: grid {grid.name!r}, but the results are of {merged['grid']!r}")
             tables = list(grid.tables)
-            done = {c["dataset"] for c in merged["cells"]}
+            done = {c["dataset"]: c["methods"] for c in merged["cells"]}
             merged["missing"] = [d.name for d in grid.datasets if d.name not in done]
+            lacking = {
+                dataset.name: [m.name for m in pipeline.resolved() if m.name not in done[dataset.name]]
+                for dataset, pipeline in grid.cells()
+                if dataset.name in done
+            }
+            merged["missing_methods"] = {dataset: names for dataset, names in lacking.items() if names}
             # rows in the config's order, whichever order the parts ran in
             order = {d.name: i for i, d in enumerate(grid.datasets)}
             merged["cells"].sort(key=lambda c: order.get(c["dataset"], len(order)))

@@ -237,10 +237,11 @@ def _made_names(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> l
     return [name for name in cell["methods"] if methods is None or name in methods.get(cell["dataset"], ())]
 
 
-def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> str:
-    """A dataset a run held, with the methods it made where other runs made the row's others."""
+def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None, lacking: Sequence[str]) -> str:
+    """A dataset a run held, with the methods it made where other runs made the row's
+    others or the row still `lacking` some of its config's."""
     made = _made_names(cell, methods)
-    if len(made) == len(cell["methods"]):
+    if len(made) == len(cell["methods"]) and not lacking:
         return cell["dataset"]
     # named, not "all but" the others: a row still missing methods would read as complete
     return f"{cell['dataset']} ({', '.join(made)})"
@@ -249,6 +250,7 @@ def _row_share(cell: Mapping, methods: Mapping[str, Sequence[str]] | None) -> st
 def _runs_markdown(results: Mapping) -> list[str]:
     """Which runs made the cells (with their commits, wall times and training times), and what is missing."""
     lines = []
+    lacking = results.get("missing_methods") or {}  # dataset -> its config's methods no run made
     for part in results.get("parts") or [results]:
         if part.get("date") or part.get("wall_s"):
             hours = f"{part['wall_s'] / 3600:.1f} h" if part.get("wall_s") else "time not recorded"
@@ -263,7 +265,9 @@ def _runs_markdown(results: Mapping) -> list[str]:
             cached = sum(1 for r in made if r.get("cached"))
             reused = f" ({cached} of {len(made)} trainings found in the cache)" if cached else ""
             datasets = (
-                f": {', '.join(_row_share(c, part.get('methods')) for c in cells)}" if part.get("datasets") else ""
+                f": {', '.join(_row_share(c, part.get('methods'), lacking.get(c['dataset'], ())) for c in cells)}"
+                if part.get("datasets")
+                else ""
             )
             lines.append(
                 f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}"
@@ -271,6 +275,9 @@ def _runs_markdown(results: Mapping) -> list[str]:
             )
     if results.get("missing"):
         lines.append(f"- **not run yet**: {', '.join(results['missing'])}")
+    if lacking:
+        rows = "; ".join(f"{dataset} ({', '.join(names)})" for dataset, names in lacking.items())
+        lines.append(f"- **methods not run yet**: {rows}")
     return (["Runs:", ""] + lines + [""]) if lines else []
 
 
