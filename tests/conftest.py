@@ -48,7 +48,7 @@ from tests.helpers import RangeServer, random_transitions  # helpers also regist
 def empty_mlflow_store(tmp_path_factory):
     """An MLflow store with its tables made and nothing recorded, made once a worker.
 
-    MLflow makes a new SQLite store's tables by running its schema migrations, about 7 s
+    MLflow makes a new SQLite store's tables by running its schema migrations, 5-7 s
     here, and every test that records starts from a store of its own: a copy of this one
     is the same empty store in milliseconds."""
     from flows.tracking import Tracker

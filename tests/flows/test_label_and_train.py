@@ -58,10 +58,16 @@ def test_flow_labels_trains_evaluates_records_and_caches(prefect_harness, tiny_c
         .artifact_location.startswith((isolated_home / "mlflow-artifacts").as_uri())
     )
 
-    # A rerun with unchanged inputs redoes nothing: no artifact is rewritten.
+    # A rerun with unchanged inputs redoes nothing but a deleted artifact, which is rebuilt
+    # rather than trusted from the cache: no other artifact is rewritten.
+    import shutil
+
+    evaluations = isolated_home / "artifacts" / "evaluate_policy"
+    shutil.rmtree(evaluations)
     before = artifact_mtimes(isolated_home)
     again = label_and_train(config)
-    assert artifact_mtimes(isolated_home) == before
+    assert len(list(evaluations.glob("*/evaluation.json"))) == 2
+    assert {p: t for p, t in artifact_mtimes(isolated_home).items() if evaluations not in p.parents} == before
     assert [r["scores"] for r in again["results"]] == [r["scores"] for r in out["results"]]
     # MLflow says the rerun's results were cached and links to the run that made them.
     seed_runs = [r for r in Tracker().find_runs("otpipe/tiny") if r.info.run_name == "iql+ot/seed0"]
@@ -77,13 +83,6 @@ def test_flow_labels_trains_evaluates_records_and_caches(prefect_harness, tiny_c
     assert set((isolated_home / "artifacts" / "merge_labels").iterdir()) == label_dirs
     assert len(set((isolated_home / "artifacts" / "train_policy").iterdir()) - train_dirs) == 2
 
-    # A deleted artifact is rebuilt rather than trusted from the cache.
-    import shutil
-
-    evaluations = isolated_home / "artifacts" / "evaluate_policy"
-    shutil.rmtree(evaluations)
-    label_and_train(config)
-    assert len(list(evaluations.glob("*/evaluation.json"))) == 2
     latest = isolated_home / "reports" / "tiny" / "latest"
     report = json.loads((latest / "results.json").read_text())
     assert {r["method"] for r in report["results"]} == {"iql+ot", "iql+true"}
@@ -93,7 +92,7 @@ def test_flow_labels_trains_evaluates_records_and_caches(prefect_harness, tiny_c
     assert (report["steps"], report["seeds"], report["config"]["name"]) == (30, [0], "tiny")
     assert report["mlflow_run_id"] and report["date"] and report["otpipe"]
     # Each flow run kept its own report; `latest` is the newest.
-    assert len([p for p in latest.parent.iterdir() if p.is_dir() and not p.is_symlink()]) == 4
+    assert len([p for p in latest.parent.iterdir() if p.is_dir() and not p.is_symlink()]) == 3
     assert Path(out["report"]).is_file() and Path(out["report"]).parent != latest.resolve()
     parent_artifacts = {a.path for a in Tracker().client.list_artifacts(parent.info.run_id)}
     assert {"results.md", "results.json", "scores.png"} <= parent_artifacts
