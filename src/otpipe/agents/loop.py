@@ -70,7 +70,7 @@ class StackRun:
     histories: dict[int, History]  # seed -> every record since step 0, resumed ones included
     resumed_at: int  # the step this call started from: 0, or that of the checkpoints it resumed
     chunk_rates: list[float]  # each seed's updates/s in every chunk this call ran (the first compiles)
-    elapsed_s: float = 0.0  # the training's time since step 0: this call's and the resumed stretches'
+    elapsed_s: float  # the training's time since step 0: this call's and the resumed stretches'
 
 
 # ---------------------------------------------------------------- stacks of seeds
@@ -474,8 +474,8 @@ def train_stack(
         records = {}
         so_far = before + time.perf_counter() - t_start
         for i, seed in enumerate(seeds):
-            record = {"step": step, **{k: float(v[i]) for k, v in metrics.items()}, "time/updates_per_s": n / elapsed}
-            record[ELAPSED] = so_far
+            record = {"step": step, **{k: float(v[i]) for k, v in metrics.items()}}
+            record.update({"time/updates_per_s": n / elapsed, ELAPSED: so_far})
             if evaluate:
                 record.update({k: float(v) for k, v in eval_fn(seed, seed_of(host_stack, i)["learner"], step).items()})
             histories[seed].append(record)
