@@ -99,7 +99,6 @@ def _write_run(
     write_text_atomic(run_dir / HISTORY_FILE, "".join(json.dumps(r) + "\n" for r in history))
     updates = steps - result.resumed_at
     rates = result.chunk_rates
-    info = {**info, "train_s": result.elapsed_s}  # a resumed training's whole time, not its last stretch
     summary = {
         "algo": learner.name,
         "config": meta["config"],
@@ -186,7 +185,13 @@ def _train_runs(
             fused=fused,
         )
         now = time.perf_counter()
-        info = {"wall_s": now - t_start, "train_s_this_run": now - t_train, "stacked_with": group, "fused": fused}
+        info = {
+            "wall_s": now - t_start,
+            "train_s": result.elapsed_s,  # a resumed training's whole time, not its last stretch
+            "train_s_this_run": now - t_train,
+            "stacked_with": group,
+            "fused": fused,
+        }
         for seed in group:
             summaries[seed] = _write_run(run_dirs[seed], learner, dataset, experts, result, seed, steps, info)
     release_compiled_programs()  # a process training run after run (a grid) keeps every program otherwise
