@@ -4,7 +4,8 @@
 #   .venv/bin/otpipe grid conf/grid-cpu.yaml
 # Every step is cached and training resumes from its checkpoints: after an
 # interruption, the same command (same $OTPIPE_HOME) continues where it stopped; a few
-# datasets at a time: --set 'only=[hopper-medium]', then `otpipe grid-report` merges the parts.
+# datasets at a time: --set 'only=[hopper-medium]' (and some of a row's methods: --set
+# 'only_methods=[demodice+none]'), then `otpipe grid-report` merges the parts.
 name: report-grid-cpu
 budget: >-
   CPU budget (2 cores): generated datasets of 100k transitions (medium), 200k

@@ -181,3 +181,27 @@ def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_loco
         assert (methods["iql+true"].learner_config.expectile, ot.learner_config.reward_bias) == (0.9, -2.0)
     ot = {m.name: m for m in cells["hopper-medium"].resolved()}["iql+ot"]
     assert (ot.labeller_config.alpha, ot.labeller_config.beta, ot.labeller_config.divide_by_dim) == (5.0, 5.0, True)
+
+
+def test_a_grid_part_can_run_some_of_its_rows_methods():
+    from otpipe.config import load_grid
+
+    full = {spec.name: cfg for spec, cfg in load_grid("conf/grid-cpu.yaml").cells()}
+    # One method on the row that lacks it: the same resolved method the whole row gives it.
+    ((spec, part),) = load_grid(
+        "conf/grid-cpu.yaml", {"only": ["antmaze-umaze"], "only_methods": ["iql+ot@10demos-t1"]}
+    ).cells()
+    assert spec.name == "antmaze-umaze" and [m.name for m in part.resolved()] == ["iql+ot@10demos-t1"]
+    assert part.resolved()[0] == full["antmaze-umaze"].method("iql+ot@10demos-t1")
+    assert (part.steps, part.seeds, part.evaluation) == (
+        full["antmaze-umaze"].steps,
+        full["antmaze-umaze"].seeds,
+        full["antmaze-umaze"].evaluation,
+    )
+    # Without `only`: every row that has the method, and no other row.
+    rows = load_grid("conf/grid-cpu.yaml", {"only_methods": ["demodice+none", "iql+ot@t1"]}).cells()
+    names = {spec.name: [m.name for m in cfg.resolved()] for spec, cfg in rows}
+    assert names["hopper-medium"] == ["demodice+none"] and names["antmaze-umaze"] == ["iql+ot@t1"]
+    assert "halfcheetah-medium" in names and len(names) == len(full)  # AntMaze rows have no DemoDICE but @t1
+    with pytest.raises(ValueError, match=r"only_methods: 'demodice\+none' is a method of none of the datasets"):
+        load_grid("conf/grid-cpu.yaml", {"only": ["antmaze-umaze"], "only_methods": ["demodice+none"]})

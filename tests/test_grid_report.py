@@ -244,10 +244,13 @@ def test_a_row_may_take_its_methods_from_several_runs_of_the_same_data():
 
 def test_grid_report_command_writes_the_merged_report(tmp_path):
     import json
+    import shlex
 
     from typer.testing import CliRunner
 
     from otpipe.cli import app
+    from otpipe.config import load_grid
+    from otpipe.params import parse_assignments
 
     files = []
     for i, c in enumerate(
@@ -265,6 +268,18 @@ def test_grid_report_command_writes_the_merged_report(tmp_path):
     # the config's methods each row lacks, in the config's order
     assert merged["missing_methods"]["hopper-medium"][:3] == ["iql+ot", "iql+oril", "demodice+none"]
     assert "walker2d-medium (iql+ot, iql+oril" in (out / "report.md").read_text()
+    # The report ends its runs with the commands that run what is missing, and each runs
+    # exactly that: the datasets not run, and each row's methods not run.
+    commands = [line for line in (out / "report.md").read_text().splitlines() if line.startswith("otpipe grid ")]
+    assert "otpipe grid conf/grid-cpu.yaml --set 'only=[halfcheetah-medium]'" in commands
+    for command in commands:
+        sets = [arg for arg in shlex.split(command)[3:] if arg != "--set"]
+        cells = load_grid("conf/grid-cpu.yaml", parse_assignments(sets)).cells()
+        ((spec, cfg),) = cells
+        wanted = merged["missing_methods"].get(spec.name)
+        assert [m.name for m in cfg.resolved()] == (wanted or [m.name for m in cfg.resolved()])
+        assert wanted or spec.name in merged["missing"]
+    assert len(commands) == len(merged["missing"]) + len(merged["missing_methods"])
     # the config's order (hopper before walker2d), not the order the runs are named in
     assert [c["dataset"] for c in merged["cells"]] == ["hopper-medium", "walker2d-medium"]
     assert "#### Table" in (out / "report.md").read_text() and (out / "scores.png").stat().st_size > 1000

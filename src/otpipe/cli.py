@@ -483,6 +483,7 @@ def grid_report_cmd(
                 if dataset.name in done
             }
             merged["missing_methods"] = {dataset: names for dataset, names in lacking.items() if names}
+            merged["grid_config"] = str(config)  # for the commands that run what is missing
             # rows in the config's order, whichever order the parts ran in
             order = {d.name: i for i, d in enumerate(grid.datasets)}
             merged["cells"].sort(key=lambda c: order.get(c["dataset"], len(order)))

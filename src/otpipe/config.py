@@ -364,13 +364,17 @@ class GridConfig(Strict):
     grid's budget is and why (it goes into the report).  `only` names the datasets to run
     this time, a part of a grid too long for one sitting (`--set 'only=[hopper-medium]'`),
     each with its own overrides as the config gives them; the parts' results are merged
-    by `otpipe grid-report`.
+    by `otpipe grid-report`.  `only_methods` names methods (`iql+ot@10demos`,
+    `demodice+none`) to run this time: each dataset run keeps those of its own methods,
+    and one that has none of them is left out, so a method too slow for its row's sitting
+    runs in a later one (`--set 'only=[hopper-medium]' --set 'only_methods=[demodice+none]'`).
     """
 
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     budget: str = ""
     datasets: list[GridDataset] = Field(min_length=1)
     only: list[str] = Field(default_factory=list)
+    only_methods: list[str] = Field(default_factory=list)
     pipeline: dict[str, Any] = Field(default_factory=dict)
     optional_methods: list[MethodConfig] = Field(default_factory=list)
     include_optional: bool = False
@@ -403,9 +407,20 @@ class GridConfig(Strict):
                 runner=self.runner.model_dump(),
             )
             try:
-                cells.append((d, PipelineConfig.model_validate(apply_overrides(data, d.overrides))))
+                pipeline = PipelineConfig.model_validate(apply_overrides(data, d.overrides))
+                if self.only_methods:
+                    pipeline = _keep_methods(pipeline, self.only_methods)
             except ValueError as err:
                 raise ValueError(f"datasets[{i}] ({d.name}): {describe_errors(err)}") from None
+            if pipeline is not None:
+                cells.append((d, pipeline))
+        kept = {m.name for _, pipeline in cells for m in pipeline.methods}
+        unknown = [name for name in self.only_methods if name not in kept]
+        if unknown:
+            raise ValueError(
+                f"only_methods: {unknown[0]!r} is a method of none of the datasets to run"
+                f"{' ' + str(self.only) if self.only else ''}"
+            )
         self._cells = tuple(cells)
         from otpipe.published import load_published
 
@@ -420,6 +435,16 @@ class GridConfig(Strict):
     def cells(self) -> tuple[tuple[GridDataset, PipelineConfig], ...]:
         """Per dataset, its pipeline config (validated, every method's params typed)."""
         return self._cells
+
+
+def _keep_methods(pipeline: PipelineConfig, names: list[str]) -> PipelineConfig | None:
+    """`pipeline` with only its methods named in `names` (None if it has none of them)."""
+    kept = [m for m in pipeline.methods if m.name in names]
+    if not kept:
+        return None
+    return PipelineConfig.model_validate(
+        {**pipeline.model_dump(exclude_unset=True), "methods": [m.model_dump(exclude_unset=True) for m in kept]}
+    )
 
 
 def load_grid(path: str | Path, overrides: dict[str, Any] | None = None) -> GridConfig:

@@ -278,7 +278,22 @@ def _runs_markdown(results: Mapping) -> list[str]:
     if lacking:
         rows = "; ".join(f"{dataset} ({', '.join(names)})" for dataset, names in lacking.items())
         lines.append(f"- **methods not run yet**: {rows}")
-    return (["Runs:", ""] + lines + [""]) if lines else []
+    return (["Runs:", ""] + lines + [""] + _finishing_commands(results)) if lines else []
+
+
+def _finishing_commands(results: Mapping) -> list[str]:
+    """The `otpipe grid` commands that run what the grid still lacks, a part each (with
+    the config the report was given: `grid_config`)."""
+    config = results.get("grid_config")
+    lacking = results.get("missing_methods") or {}
+    if not config or not (results.get("missing") or lacking):
+        return []
+    commands = [f"otpipe grid {config} --set 'only=[{dataset}]'" for dataset in results.get("missing") or ()]
+    commands += [
+        f"otpipe grid {config} --set 'only=[{dataset}]' --set 'only_methods=[{', '.join(names)}]'"
+        for dataset, names in lacking.items()
+    ]
+    return ["What is missing, a part each:", "", "```bash", *commands, "```", ""]
 
 
 def write_grid_report(results: dict, tables: Sequence[str], report_dir: Path) -> list[Path]:
