@@ -14,6 +14,7 @@ from pathlib import Path
 
 from flows.leftovers import clean_leftovers
 from flows.tracking import Tracker
+from otpipe import stopping
 from otpipe.config import Method
 from otpipe.data.schema import META_FILE, read_dataset, read_meta
 from otpipe.params import config_fields
@@ -31,7 +32,9 @@ FIRST_RECORDED_TAG = "otpipe.first_recorded_run_id"
 def start_flow_run(flow: str, experiment: str, config_file: Path, params: dict) -> tuple[Tracker, str]:
     """The tracker and the MLflow parent run of this flow run, tagged with its config file and
     linked to the Prefect flow run; first, what a killed run left is cleaned up (its
-    temporary server, its RUNNING MLflow runs)."""
+    temporary server, its RUNNING MLflow runs), and Ctrl-C and SIGTERM (a cancelled flow
+    run's) are made to stop the trainings too, not only the flow (`otpipe.stopping`)."""
+    stopping.on_signals()
     tracker = Tracker()
     clean_leftovers(tracker)
     parent = tracker.start_run(

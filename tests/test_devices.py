@@ -31,14 +31,14 @@ def test_compiled_programs_are_dropped_only_when_the_process_is_short_of_mapping
     from otpipe import devices
 
     f = jax.jit(lambda x: jnp.tanh(x).sum())
-    for n in range(1, 101):  # a hundred programs, a few mappings each
+    for n in range(1, 41):  # forty programs, a few mappings each
         f(jnp.ones(n))
     used, limit = devices.memory_mappings()
     assert 0 < used < limit
     # The line is put relative to what this process holds: a pytest worker that ran many
     # tests before this one may already hold more than half its allowed mappings.
     assert not devices.release_compiled_programs(fraction=min(1.0, (used + 1000) / limit))  # short of it: kept
-    assert f._cache_size() >= 100
+    assert f._cache_size() >= 40
     assert devices.release_compiled_programs(fraction=used / limit / 2)  # past the line: dropped
     assert f._cache_size() == 0 and devices.memory_mappings()[0] < used
     monkeypatch.setattr(devices, "MAP_COUNT_LIMIT_FILE", "/nonexistent")

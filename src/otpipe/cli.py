@@ -709,9 +709,11 @@ def policy_evaluate(
 
 
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover
+    from otpipe import stopping
     from otpipe.devices import use_cpu_cores_as_devices
 
     use_cpu_cores_as_devices()  # before anything imports JAX
+    stopping.on_signals()  # Ctrl-C stops a flow's trainings too, at a checkpoint
     app(args=argv)
 
 

@@ -7,7 +7,9 @@ import pytest
 
 from benchmarks import train as bench
 
-TINY = {"iql": dict(hidden=(16,), batch_size=8), "td3bc": dict(hidden=(16,), batch_size=8)}
+# One learner: the benchmark's code is the same for every learner but DemoDICE's data
+# (a second learner here cost 15-17 s of compiling for nothing more tested).
+TINY = {"iql": dict(hidden=(16,), batch_size=8)}
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +33,8 @@ def test_stack_rates_compare_every_width_with_one_seed_at_a_time(results, algo):
 
 def test_table_has_a_row_per_learner(results):
     peak = bench.matmul_flop_rate(n=64, seconds=0.05)
-    rows = [{**r, "fraction_of_matmul_peak": 0.5, "fraction_of_matmul_peak_per_cpu_s": 0.25} for r in results.values()]
+    iql = {**results["iql"], "fraction_of_matmul_peak": 0.5, "fraction_of_matmul_peak_per_cpu_s": 0.25}
+    rows = [iql, {**iql, "algo": "td3bc"}]  # a second row, the measured one renamed
     result = {
         "backend": "cpu",
         "devices": 1,
@@ -43,5 +46,5 @@ def test_table_has_a_row_per_learner(results):
     }
     lines = bench.format_table(result).splitlines()
     assert lines[0].split()[:3] == ["learner", "alone", "/s"] and "2 stacked /s (x)" in lines[0]
-    assert [line.split()[0] for line in lines[1:3]] == list(TINY)
+    assert [line.split()[0] for line in lines[1:3]] == ["iql", "td3bc"]
     assert "50.0%" in lines[1] and "25.0%" in lines[2]  # one device: no split rows

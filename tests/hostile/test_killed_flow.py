@@ -1,7 +1,8 @@
-"""Class 8, leftovers of a killed flow: its temporary Prefect server and its MLflow run.
+"""Class 8, an interrupted flow: its training, its temporary Prefect server, its MLflow run.
 
-A flow SIGKILLed mid-run cannot stop the temporary server it started nor end its
-MLflow run; the next flow stops the orphan and marks the run KILLED."""
+A flow sent SIGTERM stops its training at a checkpoint, its server and its run in
+seconds.  One SIGKILLed mid-run cannot stop the temporary server it started nor end
+its MLflow run; the next flow stops the orphan and marks the run KILLED."""
 
 from __future__ import annotations
 
@@ -54,12 +55,13 @@ def wait(condition, timeout: float, what: str, log: Path):
     pytest.fail(f"{what} not within {timeout:.0f} s\n{log.read_text()[-3000:]}")
 
 
-def test_the_next_flow_stops_a_killed_flows_server_and_ends_its_mlflow_run(tmp_path, isolated_home, monkeypatch):
+def start_long_flow(tmp_path: Path, home: Path) -> tuple[subprocess.Popen, Path, Path]:
+    """`otpipe run` of a training that never ends by itself: (its process, its log, its Prefect home)."""
     config = tmp_path / "long.yaml"
     config.write_text(textwrap.dedent(LONG))
-    prefect_home = isolated_home / "prefect"
+    prefect_home = home / "prefect"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_", "MLFLOW_"))}
-    env.update(OTPIPE_HOME=str(isolated_home), PREFECT_HOME=str(prefect_home), PREFECT_SERVER_ANALYTICS_ENABLED="false")
+    env.update(OTPIPE_HOME=str(home), PREFECT_HOME=str(prefect_home), PREFECT_SERVER_ANALYTICS_ENABLED="false")
     log = tmp_path / "flow.log"
     flow = subprocess.Popen(
         [sys.executable, "-m", "otpipe.cli", "run", str(config)],
@@ -68,6 +70,29 @@ def test_the_next_flow_stops_a_killed_flows_server_and_ends_its_mlflow_run(tmp_p
         stdout=open(log, "wb"),
         stderr=subprocess.STDOUT,
     )
+    return flow, log, prefect_home
+
+
+def test_sigterm_stops_a_training_flow_at_a_checkpoint_and_ends_its_server_and_run(tmp_path, isolated_home):
+    # Prefect's flow waits for its task threads: before otpipe.stopping, a SIGTERM (or
+    # Ctrl-C) left the process training until the training's end.
+    flow, log, prefect_home = start_long_flow(tmp_path, isolated_home)
+    try:
+        wait(lambda: "/100,000,000 updates" in log.read_text(errors="replace"), 240, "the training's progress", log)
+        flow.send_signal(signal.SIGTERM)
+        assert flow.wait(timeout=60) == 128 + signal.SIGTERM, log.read_text()[-3000:]
+        assert "checkpoints saved, the same call continues from them" in log.read_text()
+        assert list(isolated_home.glob("artifacts/train_policy/*/seed0/checkpoints/step_*.safetensors"))
+        assert not servers_of(prefect_home)
+        assert {r.info.status for r in Tracker().find_runs("otpipe/killed")} == {"FAILED"}
+    finally:
+        flow.kill()
+        for server in servers_of(prefect_home):
+            server.kill()
+
+
+def test_the_next_flow_stops_a_killed_flows_server_and_ends_its_mlflow_run(tmp_path, isolated_home, monkeypatch):
+    flow, log, prefect_home = start_long_flow(tmp_path, isolated_home)
     try:
         wait(lambda: servers_of(prefect_home), 240, "the flow's temporary server", log)
         wait(

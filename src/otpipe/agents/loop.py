@@ -18,7 +18,9 @@ one jit call over a `lax.fori_loop` of its updates, or as one jit call per updat
 with the metrics summed on the device; both run the same updates (`default_fused`
 says which is the default).  After every chunk the metrics and the whole train state
 of every seed are checked for NaN and inf: a diverged training stops with
-`TrainingDiverged` before anything of that chunk is saved.
+`TrainingDiverged` before anything of that chunk is saved.  A stop request
+(`otpipe.stopping`: Ctrl-C, SIGTERM) ends it after the chunk it is in, with
+`stopping.Stopped`, every seed's checkpoint saved at that step.
 
 Checkpoints are per seed, in each seed's own folder, in one format whether the seed
 trained alone or in a stack: the seed's train state and batch key (safetensors, no
@@ -50,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from otpipe import checkpoint
+from otpipe import checkpoint, stopping
 from otpipe.agents.learner import Batch, Learner
 
 History = list[dict[str, float]]
@@ -468,7 +470,8 @@ def train_stack(
         _check_finite(learner, seeds, metrics, finite, step + 1, step + n)
         step += n
         evaluate = eval_fn is not None and due(eval_every)
-        save = dirs is not None and (due(checkpoint_every) or step == steps)
+        stop = stopping.requested() and step < steps  # after this chunk's record, saved
+        save = dirs is not None and (due(checkpoint_every) or step == steps or stop)
         # Copies, not views: the stack's buffers are donated to the next chunk.
         host_stack = jax.tree_util.tree_map(np.array, stack) if evaluate or save else None
         records = {}
@@ -484,6 +487,9 @@ def train_stack(
                 _save(dirs[seed], seed_of(host_stack, i), step, histories[seed], runs[seed])
         if on_log is not None:
             on_log({"step": step, "time/updates_per_s": n / elapsed, "seeds": records})
+        if stop:
+            saved = "; checkpoints saved, the same call continues from them" if dirs is not None else ""
+            stopping.check(f"{learner.name} seeds {','.join(map(str, seeds))} at step {step:,} of {steps:,}{saved}")
     final = jax.tree_util.tree_map(np.array, stack)
     states = {seed: seed_of(final, i)["learner"] for i, seed in enumerate(seeds)}
     return StackRun(states, histories, resumed_at, rates, before + time.perf_counter() - t_start)

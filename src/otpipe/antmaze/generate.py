@@ -28,7 +28,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from otpipe import policies
+from otpipe import policies, stopping
 from otpipe.antmaze.controller import ENV_ID as CONTROLLER_ENV_ID
 from otpipe.antmaze.controller import GOAL_INPUT_NORM, controller_input
 from otpipe.antmaze.env import ANTMAZE_SPECS, make_antmaze
@@ -199,8 +199,10 @@ def collect(
             out[GOAL_COLUMN][i], out["rollout"][i] = goal, rollout
             i += 1
             obs = next_obs
-            if on_progress and i % 1000 == 0:
-                on_progress(1000)
+            if i % 1000 == 0:
+                stopping.check(f"generating {spec.env_id}, {i:,} of {transitions:,} transitions (nothing written)")
+                if on_progress:
+                    on_progress(1000)
             if i == transitions or t == episode_steps - 1 or terminated or truncated:
                 out["cut"][i - 1] = True
                 break

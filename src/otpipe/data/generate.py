@@ -20,7 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
-from otpipe import policies
+from otpipe import policies, stopping
 from otpipe.antmaze import generate as antmaze_generate
 from otpipe.data.schema import Dataset, DatasetMeta, created_by, make_table, write_dataset
 from otpipe.envs import env_info, make_env
@@ -126,8 +126,10 @@ def collect(
             ended += terminated or truncated
             episode, t = episode + 1, 0
             obs, _ = env.reset(seed=behaviour.reset_seed(ended))
-        if on_progress and (i + 1) % 1000 == 0:
-            on_progress(1000)
+        if (i + 1) % 1000 == 0:
+            stopping.check(f"generating {env_id}, {i + 1:,} of {transitions:,} transitions (nothing written)")
+            if on_progress:
+                on_progress(1000)
     if not (term_buf[-1] or time_buf[-1]):
         time_buf[-1] = True  # cut by the budget: bootstrapping is still allowed
     if on_progress:
