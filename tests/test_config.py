@@ -199,9 +199,14 @@ def test_a_grid_part_can_run_some_of_its_rows_methods():
         full["antmaze-umaze"].evaluation,
     )
     # Without `only`: every row that has the method, and no other row.
+    rows = load_grid("conf/grid-cpu.yaml", {"only_methods": ["iql+ot@t1"]}).cells()
+    assert {spec.name: [m.name for m in cfg.resolved()] for spec, cfg in rows} == {
+        "antmaze-umaze": ["iql+ot@t1"],
+        "antmaze-medium-play": ["iql+ot@t1"],
+    }
     rows = load_grid("conf/grid-cpu.yaml", {"only_methods": ["demodice+none", "iql+ot@t1"]}).cells()
     names = {spec.name: [m.name for m in cfg.resolved()] for spec, cfg in rows}
     assert names["hopper-medium"] == ["demodice+none"] and names["antmaze-umaze"] == ["iql+ot@t1"]
-    assert "halfcheetah-medium" in names and len(names) == len(full)  # AntMaze rows have no DemoDICE but @t1
+    assert names.keys() == full.keys()  # DemoDICE on every locomotion row
     with pytest.raises(ValueError, match=r"only_methods: 'demodice\+none' is a method of none of the datasets"):
         load_grid("conf/grid-cpu.yaml", {"only": ["antmaze-umaze"], "only_methods": ["demodice+none"]})

@@ -272,14 +272,14 @@ def test_grid_report_command_writes_the_merged_report(tmp_path):
     # exactly that: the datasets not run, and each row's methods not run.
     commands = [line for line in (out / "report.md").read_text().splitlines() if line.startswith("otpipe grid ")]
     assert "otpipe grid conf/grid-cpu.yaml --set 'only=[halfcheetah-medium]'" in commands
+    whole = {spec.name: [m.name for m in cfg.resolved()] for spec, cfg in load_grid("conf/grid-cpu.yaml").cells()}
+    ran = {}
     for command in commands:
         sets = [arg for arg in shlex.split(command)[3:] if arg != "--set"]
-        cells = load_grid("conf/grid-cpu.yaml", parse_assignments(sets)).cells()
-        ((spec, cfg),) = cells
-        wanted = merged["missing_methods"].get(spec.name)
-        assert [m.name for m in cfg.resolved()] == (wanted or [m.name for m in cfg.resolved()])
-        assert wanted or spec.name in merged["missing"]
-    assert len(commands) == len(merged["missing"]) + len(merged["missing_methods"])
+        ((spec, cfg),) = load_grid("conf/grid-cpu.yaml", parse_assignments(sets)).cells()
+        ran[spec.name] = [m.name for m in cfg.resolved()]
+    assert ran == {**{name: whole[name] for name in merged["missing"]}, **merged["missing_methods"]}
+    assert len(commands) == len(ran)  # one part a row
     # the config's order (hopper before walker2d), not the order the runs are named in
     assert [c["dataset"] for c in merged["cells"]] == ["hopper-medium", "walker2d-medium"]
     assert "#### Table" in (out / "report.md").read_text() and (out / "scores.png").stat().st_size > 1000
