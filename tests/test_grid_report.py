@@ -94,6 +94,18 @@ def test_cells_on_a_dataset_a_table_has_no_row_for_are_shown_too():
     assert rows["hopper-medium-replay"] == ["hopper-medium-replay", "11.0 ± 1.0 (2)", "above", "41.0 ± 1.0 (2)"]
     assert rows["hopper-random"] == ["hopper-random", "not run", "5.0 ± 0.0 (2)", "not run"]  # in no table at all
     assert "hopper-medium" not in rows and "walker2d-medium" not in rows  # all their cells are in tables above
+    # Given the config, a method a row's config lacks is "-"; one it has, still to run, "not run".
+    configured = {**results, "grid_config": "conf/grid.yaml", "missing_methods": {"hopper-random": ["td3bc+true"]}}
+    other = grid_markdown(configured, load_published(), ["report-table4", "report-table7", "otr-seabo-locomotion"])
+    random_row = next(
+        line for line in other.split("#### Cells no published")[1].splitlines() if "hopper-random" in line
+    )
+    assert [c.strip() for c in random_row.strip().strip("|").split("|")] == [
+        "hopper-random",
+        "-",
+        "5.0 ± 0.0 (2)",
+        "not run",
+    ]
     locomotion = text.split("#### Locomotion, 1 expert demo")[1].split("####")[0]
     replay_row = [line for line in locomotion.splitlines() if "medium-replay" in line]
     assert "22.0 ± 2.0 (2)" in replay_row[0] and "32.0 ± 2.0 (2)" in replay_row[0]  # in its table, not repeated

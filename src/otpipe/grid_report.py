@@ -103,10 +103,16 @@ def shown_cells(table: Table, cells: Sequence[Mapping]) -> set[tuple[str, str]]:
     return {(c["dataset"], column) for c in cells if c["published_as"] in table.rows for column in table.columns}
 
 
-def other_methods_markdown(cells: Sequence[Mapping], shown: set[tuple[str, str]]) -> str:
+def other_methods_markdown(
+    cells: Sequence[Mapping], shown: set[tuple[str, str]], lacking: Mapping[str, Sequence[str]] | None = None
+) -> str:
     """The cells no rendered table shows, otpipe's numbers only: optional rows, and the
     methods on a dataset that a table has no published row for (medium-replay's 10-demo
-    and TD3+BC cells: the report's tables 4, 6 and 7 have no medium-replay rows)."""
+    and TD3+BC cells: the report's tables 4, 6 and 7 have no medium-replay rows).
+
+    With `lacking` (dataset -> the config's methods its row has not made; known when the
+    report was given the config) a method the row's config does not have is `-`, not
+    `not run`: the AntMaze rows have no TD3+BC."""
     hidden = {
         (c["dataset"], name) for c in cells for name in c["methods"] if (c["dataset"], method_id(name)) not in shown
     }
@@ -123,7 +129,13 @@ def other_methods_markdown(cells: Sequence[Mapping], shown: set[tuple[str, str]]
         if not any(dataset == cell["dataset"] for dataset, _ in hidden):
             continue
         in_a_table = {n for n in cell["methods"] if (cell["dataset"], n) not in hidden}
-        row = ["above" if n in in_a_table else method_cell(cell["methods"].get(n)) for n in names]
+        not_configured = (
+            set() if lacking is None else set(names) - set(cell["methods"]) - set(lacking.get(cell["dataset"], ()))
+        )
+        row = [
+            "above" if n in in_a_table else "-" if n in not_configured else method_cell(cell["methods"].get(n))
+            for n in names
+        ]
         lines.append("| " + " | ".join([cell["dataset"], *row]) + " |")
     return "\n".join(lines) + "\n"
 
@@ -213,7 +225,9 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
         text = table_markdown(table, cells)
         if text:
             parts += [text, f"Source: {published.sources[table.source].citation.strip()}", ""]
-    other = other_methods_markdown(cells, shown)
+    # the config's methods each row still lacks, where the report was given the config
+    lacking = (results.get("missing_methods") or {}) if results.get("grid_config") else None
+    other = other_methods_markdown(cells, shown, lacking)
     if other:
         parts += [other]
     failed = [(c["dataset"], name, r["error"]) for c in cells for name, r in c["methods"].items() if r.get("error")]
