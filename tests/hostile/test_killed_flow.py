@@ -26,8 +26,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 LONG = """
 name: killed
 dataset: {make: hopper-random, transitions: 600, seed: 0}
-methods: [{labeller: "true", learner: iql}]
-learners: {iql: {hidden: [16, 16], batch_size: 16}}
+methods: [{labeller: none, learner: bc}]   # BC: the smallest update to compile, no labels to make
+learners: {bc: {hidden: [16, 16], batch_size: 16}}
 steps: 100000000
 episodes_per_shard: 50
 evaluation: {episodes: 1}
