@@ -18,9 +18,12 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _requested = threading.Event()
 _reason: list[str] = []
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_wakeup: list[socket.socket] = []  # the wakeup fd's socket pair, kept open for the process's life
+_SETTLE = 0  # not a signal's number: `clear` asks the watcher to say it has read all before it
+_settled = threading.Event()
 
 
 class Stopped(Exception):
@@ -54,9 +57,13 @@ def clear() -> None:
     _reason.clear()
 
 
+def _request_for(number: int) -> None:
+    request(f"{signal.Signals(number).name} received")
+
+
 def _chained(signum: int, previous: Any) -> Callable:
     def handler(number, frame):
-        request(f"{signal.Signals(number).name} received")
+        _request_for(number)
         if callable(previous):
             return previous(number, frame)
         if signum == signal.SIGINT:
@@ -67,15 +74,11 @@ def _chained(signum: int, previous: Any) -> Callable:
     return handler
 
 
-_SETTLE = 0  # not a signal's number: `clear` asks the watcher to say it has read all before it
-_settled = threading.Event()
-
-
 def _watch(reader: socket.socket) -> None:
     while True:
         for number in reader.recv(64):
             if number in SIGNALS:
-                request(f"{signal.Signals(number).name} received")
+                _request_for(number)
             elif number == _SETTLE:
                 _settled.set()
 
@@ -96,11 +99,8 @@ def _wake_on_signals() -> None:
         reader.close()
         writer.close()
         return
-    _wakeup.extend([reader, writer])  # kept open for the process's life
+    _wakeup.extend([reader, writer])
     threading.Thread(target=_watch, args=(reader,), name="otpipe-stop-watch", daemon=True).start()
-
-
-_wakeup: list[socket.socket] = []
 
 
 def on_signals() -> None:
