@@ -203,10 +203,23 @@ learner, data = tiny_learner(), random_data()
 stack, _ = loop.start(learner, data, [0, 1])
 assert len(stack["key"].sharding.device_set) == 2  # a seed per device
 assert len(loop.start(learner, data, [0, 1, 2])[0]["key"].sharding.device_set) == 1  # 3 seeds do not split in 2
-run = loop.train_stack(learner, data, 100, seeds=[0, 1], log_every=50)
-alone, _ = loop.train_offline(learner, data, 100, seed=1, log_every=50)
-for a, b in zip(jax.tree_util.tree_leaves(run.states[1]), jax.tree_util.tree_leaves(alone)):
-    np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
+strip = lambda h: [{k: v for k, v in r.items() if not k.startswith("time/")} for r in h]
+pairs = lambda run, other, seed: zip(*(jax.tree_util.tree_leaves(r.states[seed]) for r in (run, other)))
+for fused in (False, True):  # the fused alone runs last: the stack of four below compares with them
+    alone = {seed: loop.train_stack(learner, data, 100, seeds=[seed], log_every=50, fused=fused) for seed in (1, 2)}
+    # a seed per device: each device runs the plain update; in the fused loop (the default)
+    # each seed is bit for bit its run alone, one call per update rounds a little apart
+    run = loop.train_stack(learner, data, 100, seeds=[1, 2], log_every=50, fused=fused)
+    for seed in (1, 2):
+        for a, b in pairs(run, alone[seed], seed):
+            np.testing.assert_allclose(a, b, rtol=0 if fused else 2e-4, atol=0 if fused else 2e-5)
+        if fused:
+            assert strip(run.histories[seed]) == strip(alone[seed].histories[seed])
+# two seeds per device: each device runs its own stack of two
+run = loop.train_stack(learner, data, 100, seeds=[0, 1, 2, 3], log_every=50)
+for seed in (1, 2):
+    for a, b in pairs(run, alone[seed], seed):
+        np.testing.assert_allclose(a, b, rtol=2e-4, atol=2e-5)
 print("ok")
 """
 
@@ -221,14 +234,17 @@ def test_a_stack_splits_its_seeds_over_several_devices():
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
 
 
-def test_stacking_is_the_default_where_it_was_measured_faster(monkeypatch):
+def test_seeds_train_together_by_default_where_it_was_measured_faster(monkeypatch):
     iql, demodice = tiny_learner(), DemoDICEConfig(**SMALL).create()
     monkeypatch.delenv("OTPIPE_STACKED", raising=False)
     assert jax.default_backend() == "cpu" and len(jax.local_devices()) == 1  # how the tests run
-    assert not loop.default_stacked(iql) and not loop.default_stacked(demodice)
+    assert loop.seed_groups(iql, [0, 1]) == loop.seed_groups(demodice, [0, 1]) == [[0], [1]]
     monkeypatch.setattr(jax, "local_devices", lambda: [object(), object()])  # the cores made devices
-    assert loop.default_stacked(iql) and not loop.default_stacked(demodice)
+    assert loop.seed_groups(iql, [0, 1, 2]) == [[0, 1, 2]]
+    # DemoDICE: a seed per core, each core running the plain update; a seed left over alone
+    assert loop.seed_groups(demodice, [0, 1, 2, 3]) == [[0, 1], [2, 3]]
+    assert loop.seed_groups(demodice, [5, 6, 7]) == [[5, 6], [7]]
     monkeypatch.setenv("OTPIPE_STACKED", "1")
-    assert loop.default_stacked(demodice)
+    assert loop.seed_groups(demodice, [0, 1, 2]) == [[0, 1, 2]]
     monkeypatch.setenv("OTPIPE_STACKED", "0")
-    assert not loop.default_stacked(iql)
+    assert loop.seed_groups(iql, [0, 1]) == [[0], [1]]

@@ -204,7 +204,7 @@ def test_progress_of_seeds_trained_one_at_a_time_counts_the_updates_of_all(monke
     from tasks.progress import ProgressLog
 
     monkeypatch.setattr(training_tasks, "LOG_EVERY", 10)
-    monkeypatch.setattr(train, "default_stacked", lambda learner: False)
+    monkeypatch.setattr(train, "seed_groups", lambda learner, seeds: [[seed] for seed in seeds])
     dataset = Path(prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
     seen = []  # the training's progress only, not the data step's
     monkeypatch.setattr(ProgressLog, "update", lambda self, done, note="": seen.append((done, self.total)))

@@ -10,7 +10,7 @@ config's `create()` imports when a learner is actually built:
 Flags (class attributes): `needs_labels` (trains on a reward-labelled dataset),
 `needs_experts` (also reads the expert demos), `trains_on_experts` (its dataset *is*
 the expert demos), `stacks_on_cpu` (its seeds train faster stacked than one at a time
-on a CPU, `loop.default_stacked`).
+on a CPU, `loop.seed_groups`).
 """
 
 from __future__ import annotations
@@ -178,7 +178,7 @@ class DemoDICEConfig(LearnerConfig):
     needs_labels: ClassVar[bool] = False
     needs_experts: ClassVar[bool] = True
     # XLA:CPU runs the vmapped second-order gradients of its penalties slower than one
-    # seed at a time (benchmarks/train.py).
+    # seed at a time (benchmarks/train.py): on a CPU its seeds train one per core.
     stacks_on_cpu: ClassVar[bool] = False
     hidden: tuple[int, ...] = (256, 256)
     actor_lr: float = 3e-4

@@ -10,7 +10,10 @@ train state is the same for every seed, so the stack holds it once, unbatched: a
 `lax.cond` on it (TD3+BC's delayed actor update) stays a branch instead of becoming
 a select that runs both sides.  A stack of one seed is updated without the vmap,
 so a seed trained alone runs the plain update.  With several devices the seed axis
-is split over them (`place`); `default_stacked` says where stacking is the default.
+is split over them (`place`) and each device updates its own seeds in a `shard_map`
+(`_each_device`): a device with one seed runs that plain update, so a stack of one
+seed per device ends bit for bit where each seed trained alone would.
+`seed_groups` says which seeds train together by default.
 
 Updates run in chunks of `log_every`; each chunk returns, per seed, the mean of every
 metric over its updates (one history record each).  A chunk runs either fused, as
@@ -56,6 +59,7 @@ from otpipe import checkpoint, stopping
 from otpipe.agents.learner import Batch, Learner
 
 History = list[dict[str, float]]
+_SEEDS, _SHARED = PartitionSpec("seed"), PartitionSpec()  # split over a seed mesh, or whole on each device
 EvalFn = Callable[[int, Any, int], Mapping[str, float]]  # (seed, train state, step) -> metrics
 ELAPSED = "time/elapsed_s"  # a history record's: the training's time since step 0, resumes included
 
@@ -126,6 +130,11 @@ def stack_seeds(carries: Sequence[dict]) -> dict:
     return _with_steps(stacked, np.asarray(carries[0]["learner"].steps))
 
 
+def _stack_of_one(carry: dict) -> dict:
+    """One seed's loop state with a seed axis of 1 (`seed_of`'s inverse)."""
+    return _with_steps(jax.tree_util.tree_map(lambda x: x[None], _without_steps(carry)), carry["learner"].steps)
+
+
 def seed_of(stack: dict, i: int) -> dict:
     """The loop state of the stack's `i`-th seed."""
     if _alone(stack):
@@ -152,16 +161,52 @@ def place(stack: dict, data: Mapping[str, np.ndarray], devices: Sequence | None 
 
     With several devices (GPUs, or CPU cores made devices by
     `otpipe.devices.use_cpu_cores_as_devices`) the seed axis is split over them and the
-    data copied to each, so that each device updates its own seeds; the compiled
-    program is the same.
+    data copied to each, so that each device updates its own seeds (`_each_device`).
     """
     devices = list(devices or seed_devices(_width(stack)))
     if len(devices) == 1:
         return jax.device_put(stack, devices[0]), {k: jax.device_put(v, devices[0]) for k, v in data.items()}
     mesh = Mesh(np.array(devices), ("seed",))
-    per_seed, shared = NamedSharding(mesh, PartitionSpec("seed")), NamedSharding(mesh, PartitionSpec())
-    shardings = _with_steps(jax.tree_util.tree_map(lambda _: per_seed, _without_steps(stack)), shared)
-    return jax.device_put(stack, shardings), jax.device_put(dict(data), shared)
+    shardings = jax.tree_util.tree_map(lambda spec: NamedSharding(mesh, spec), _stack_spec(stack))
+    return jax.device_put(stack, shardings), jax.device_put(dict(data), NamedSharding(mesh, _SHARED))
+
+
+def _stack_spec(stack: dict) -> dict:
+    """The stack's partition over a seed mesh: every leaf by seed, the shared update count whole."""
+    return _with_steps(jax.tree_util.tree_map(lambda _: _SEEDS, _without_steps(stack)), _SHARED)
+
+
+def _mesh_of(stack: dict) -> Mesh | None:
+    """The mesh `place` split the stack's seeds over, or None for a stack on one device."""
+    sharding = getattr(stack["key"], "sharding", None)
+    return sharding.mesh if isinstance(sharding, NamedSharding) and sharding.mesh.size > 1 else None
+
+
+def _each_device(fn: Callable, mesh: Mesh | None, *arg_specs: PartitionSpec) -> Callable:
+    """`fn(stack, *args) -> (stack, per_seed)` run by every device of `mesh` on its own seeds.
+
+    `per_seed` is any tree whose leaves have the seed axis first; `arg_specs` say how
+    each of `args` is split (`_SEEDS`) or shared (`_SHARED`).  Each device runs `fn` on
+    its block of seeds with no exchange between devices; a block of one seed is run as
+    a stack of one, without the vmap.  XLA's automatic partitioning of the vmapped
+    program, which this replaces, ran slower on a 2-core CPU (docs/benchmarks.md) and
+    did not match a seed alone bit for bit.  Without a mesh, `fn` itself.
+    """
+    if mesh is None:
+        return fn
+
+    def local(stack, *args):
+        if _width(stack) > 1:
+            return fn(stack, *args)
+        carry, per_seed = fn(seed_of(stack, 0), *args)
+        return _stack_of_one(carry), per_seed
+
+    def run(stack, *args):
+        spec = _stack_spec(stack)
+        mapped = jax.shard_map(local, mesh=mesh, in_specs=(spec, *arg_specs), out_specs=(spec, _SEEDS), check_vma=False)
+        return mapped(stack, *args)
+
+    return run
 
 
 def _update_once(learner: Learner, data: Batch, carry):
@@ -200,8 +245,8 @@ def _finite(stack) -> jnp.ndarray:
 # ---------------------------------------------------------------- the compiled updates
 
 
-@partial(jax.jit, static_argnames=("learner",), donate_argnums=(0,))
-def _fused(stack, data: Batch, n, learner: Learner):
+@partial(jax.jit, static_argnames=("learner", "mesh"), donate_argnums=(0,))
+def _fused(stack, data: Batch, n, learner: Learner, mesh: Mesh | None = None):
     """`n` updates of the stack in one call; the sum of each metric over them per seed,
     and whether each seed's state is finite after them.
 
@@ -209,24 +254,31 @@ def _fused(stack, data: Batch, n, learner: Learner):
     chunk of a run is often shorter, and compiling costs seconds on a CPU).
     """
 
-    def body(_, loop):
-        stack, totals = loop
+    def chunk(stack, data, n):
+        def body(_, loop):
+            stack, totals = loop
+            stack, info = update_stack(learner, data, stack)
+            return stack, _add_metrics(totals, info)
+
+        stack, totals = jax.lax.fori_loop(0, n, body, (stack, _zero_metrics(learner, data, stack)))
+        return stack, (totals, _finite(stack))
+
+    stack, (totals, finite) = _each_device(chunk, mesh, _SHARED, _SHARED)(stack, data, n)
+    return stack, totals, finite
+
+
+@partial(jax.jit, static_argnames=("learner", "mesh"), donate_argnums=(0, 1))
+def _single_summed(stack, totals, data: Batch, learner: Learner, mesh: Mesh | None = None):
+    def update(stack, totals, data):
         stack, info = update_stack(learner, data, stack)
         return stack, _add_metrics(totals, info)
 
-    stack, totals = jax.lax.fori_loop(0, n, body, (stack, _zero_metrics(learner, data, stack)))
-    return stack, totals, _finite(stack)
+    return _each_device(update, mesh, _SEEDS, _SHARED)(stack, totals, data)
 
 
-@partial(jax.jit, static_argnames=("learner",), donate_argnums=(0, 1))
-def _single_summed(stack, totals, data: Batch, learner: Learner):
-    stack, info = update_stack(learner, data, stack)
-    return stack, _add_metrics(totals, info)
-
-
-@partial(jax.jit, static_argnames=("learner",), donate_argnums=(0,))
-def _single(stack, data: Batch, learner: Learner):
-    return update_stack(learner, data, stack)
+@partial(jax.jit, static_argnames=("learner", "mesh"), donate_argnums=(0,))
+def _single(stack, data: Batch, learner: Learner, mesh: Mesh | None = None):
+    return _each_device(lambda stack, data: update_stack(learner, data, stack), mesh, _SHARED)(stack, data)
 
 
 _finite_jit = jax.jit(_finite)
@@ -235,13 +287,14 @@ _finite_jit = jax.jit(_finite)
 def run_chunk(stack, data: Batch, n: int, learner: Learner, fused: bool):
     """`n` updates, fused in one call or one call each; the metrics' means per seed
     (arrays over the seed axis) and whether each seed's state is finite."""
+    mesh = _mesh_of(stack)
     if fused:
-        stack, totals, finite = _fused(stack, data, jnp.int32(n), learner=learner)
+        stack, totals, finite = _fused(stack, data, jnp.int32(n), learner=learner, mesh=mesh)
     else:
-        stack, totals = _single(stack, data, learner=learner)
+        stack, totals = _single(stack, data, learner=learner, mesh=mesh)
         totals = {k: jnp.asarray(v, jnp.float32) for k, v in totals.items()}
         for _ in range(n - 1):  # dispatch is asynchronous: Python runs ahead of the updates
-            stack, totals = _single_summed(stack, totals, data, learner=learner)
+            stack, totals = _single_summed(stack, totals, data, learner=learner, mesh=mesh)
         finite = _finite_jit(stack)
     totals, finite = jax.device_get((totals, finite))
     return stack, {k: np.asarray(v, np.float64) / n for k, v in totals.items()}, np.asarray(finite)
@@ -258,22 +311,34 @@ def default_fused() -> bool:
     return os.environ.get("OTPIPE_FUSED", "1") != "0"
 
 
-def default_stacked(learner: Learner) -> bool:
-    """Whether `learner`'s seeds train stacked by default; `OTPIPE_STACKED=1` or `0` decides instead.
+def seed_groups(learner: Learner, seeds: Sequence[int]) -> list[list[int]]:
+    """The stacks `seeds` train in by default, one after another; `OTPIPE_STACKED=1`
+    (one stack of all) or `0` (one seed at a time) decides instead.
 
-    On accelerators, yes: one seed's small matmuls leave most of a GPU idle, which a
-    stack fills.  On a CPU, only where its cores are devices (`otpipe` and the Prefect
-    tasks make them so) and the learner `stacks_on_cpu`: on a 2-core CPU
-    (`python -m benchmarks.train`, docs/benchmarks.md) a stack split over the cores
-    made more seed-updates per second than one seed at a time for IQL and TD3+BC, a
-    stack on one CPU device about as many, and DemoDICE's stacks fewer.
+    On accelerators, one stack: one seed's small matmuls leave most of a GPU idle,
+    which a stack fills.  On a CPU seen as one device, one seed at a time: there a
+    stack made about as many seed-updates per second as one seed (one seed's update
+    already keeps the cores busy).  On a CPU whose cores are devices (`otpipe` and the
+    Prefect tasks make them so) the seeds split over the cores: a learner that
+    `stacks_on_cpu` trains them all in one stack; the others (DemoDICE, whose vmapped
+    update runs slower than one seed's) in stacks of one seed per core, where each
+    core runs the plain update.  Measured by `python -m benchmarks.train`
+    (docs/benchmarks.md).
     """
+    seeds = [int(s) for s in seeds]
     forced = os.environ.get("OTPIPE_STACKED")
     if forced is not None:
-        return forced != "0"
+        return [seeds] if forced != "0" else [[s] for s in seeds]
     if jax.default_backend() != "cpu":
-        return True
-    return learner.stacks_on_cpu and len(jax.local_devices()) > 1
+        return [seeds]
+    devices = len(jax.local_devices())
+    if devices == 1:
+        return [[s] for s in seeds]
+    if learner.stacks_on_cpu:
+        return [seeds]
+    groups = [seeds[i : i + devices] for i in range(0, len(seeds), devices)]
+    # a last group that cannot put one seed on each of its devices would stack on one
+    return [part for g in groups for part in ([g] if len(seed_devices(len(g))) == len(g) else [[s] for s in g])]
 
 
 # ---------------------------------------------------------------- checkpoints

@@ -12,7 +12,7 @@ A run folder (one per seed) holds, each written atomically:
 
 `train_seeds` trains several seeds of one (algo, config, dataset) into
 `out_dir/seed<S>/`, stacked in one compiled program where that is faster
-(`otpipe.agents.loop.default_stacked`); `train` is the same for one seed, into
+(`otpipe.agents.loop.seed_groups`); `train` is the same for one seed, into
 `out_dir` itself.  `load_policy` and `evaluate_run` read a run folder back.
 
 Which datasets a learner reads follows its flags (`otpipe.agents.learner.Learner`):
@@ -35,7 +35,7 @@ import numpy as np
 
 from otpipe import checkpoint
 from otpipe.agents.learner import Learner
-from otpipe.agents.loop import StackRun, default_fused, default_stacked, train_stack
+from otpipe.agents.loop import StackRun, default_fused, seed_groups, train_stack
 
 # check_labeller and training_data live in the registry; the flows import them from here.
 from otpipe.agents.registry import LEARNERS, check_labeller, make_learner, training_data  # noqa: F401
@@ -165,10 +165,10 @@ def _train_runs(
         if on_log is not None:
             on_log({**record, "last_scores": dict(scores)})
 
-    stacked = default_stacked(learner) if stacked is None else stacked
+    groups = seed_groups(learner, seeds) if stacked is None else [seeds] if stacked else [[s] for s in seeds]
     fused = default_fused() if fused is None else fused
     summaries = {}
-    for group in [seeds] if stacked else [[seed] for seed in seeds]:
+    for group in groups:
         t_train = time.perf_counter()
         result = train_stack(
             learner,
@@ -223,7 +223,7 @@ def train_seeds(
     `config` overrides the paper's defaults (a mapping, or a ready config).
 
     `stacked`: train the seeds together in one compiled program (`True`) or one after
-    the other (`False`); `None` picks `otpipe.agents.loop.default_stacked`.  Either
+    the other (`False`); `None` picks `otpipe.agents.loop.seed_groups`.  Either
     way every seed's run folder is the same format, and each seed's parameters are the
     same to float tolerance.  An interrupted call continues from the checkpoints, and
     a finished one trains nothing.  `checkpoint_every` defaults to `10 * log_every`.
