@@ -41,10 +41,10 @@ def train_policy(
 
     def on_log(record: dict) -> None:
         scores = [f"{v:.1f}" for v in record["last_scores"].values() if v is not None]
-        done = record["step"]
-        if len(record["seeds"]) < len(seeds):  # one seed at a time: count the updates of all of them
+        done, group = record["step"], [int(seed) for seed in record["seeds"]]
+        if len(group) < len(seeds):  # stacks one after another (in order): count every seed's updates
             progress.total = steps * len(seeds)
-            done += steps * seeds.index(int(next(iter(record["seeds"]))))
+            done = steps * seeds.index(group[0]) + done * len(group)
         progress.update(done, f"last evaluation {', '.join(scores)}" if scores else "")
 
     train_seeds(

@@ -195,19 +195,29 @@ def test_merge_reports_adds_counts_concatenates_lists_and_takes_maxima():
     assert merge_reports([first]) == first
 
 
-def test_progress_of_seeds_trained_one_at_a_time_counts_the_updates_of_all(monkeypatch):
-    """One seed after another, each from its own step 1: the line counts both seeds' updates
-    (a rate and an ETA over the whole training, not seed 1's steps over seed 0's time)."""
+@pytest.mark.parametrize(
+    "groups, expected",
+    [
+        ([[3], [5]], [(10, 40), (20, 40), (30, 40), (40, 40)]),
+        ([[3, 5], [7]], [(20, 60), (40, 60), (50, 60), (60, 60)]),  # DemoDICE's, a seed per core
+    ],
+    ids=["one-at-a-time", "stacks-of-two-then-one"],
+)
+def test_progress_of_seeds_trained_in_turn_counts_the_updates_of_all(monkeypatch, groups, expected):
+    """Stacks one after another, each from its own step 1: the line counts every seed's
+    updates (a rate and an ETA over the whole training, not the last stack's steps over
+    the first's time)."""
     from otpipe.agents import train
     from otpipe.config import learner_config
     from tasks import training as training_tasks
     from tasks.progress import ProgressLog
 
     monkeypatch.setattr(training_tasks, "LOG_EVERY", 10)
-    monkeypatch.setattr(train, "seed_groups", lambda learner, seeds: [[seed] for seed in seeds])
+    monkeypatch.setattr(train, "seed_groups", lambda learner, seeds: groups)
     dataset = Path(prepare_dataset.fn(make="hopper-random", transitions=400, seed=0, episodes_per_shard=10))
     seen = []  # the training's progress only, not the data step's
     monkeypatch.setattr(ProgressLog, "update", lambda self, done, note="": seen.append((done, self.total)))
     config = learner_config("iql", {"hidden": [32, 32], "batch_size": 32}, steps=20)
-    train_policy.fn(dataset=dataset, experts=None, learner="iql", config=config, steps=20, seeds=[3, 5])
-    assert seen == [(10, 40), (20, 40), (30, 40), (40, 40)]
+    seeds = [seed for group in groups for seed in group]
+    train_policy.fn(dataset=dataset, experts=None, learner="iql", config=config, steps=20, seeds=seeds)
+    assert seen == expected
