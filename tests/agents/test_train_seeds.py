@@ -4,6 +4,7 @@ evaluations and progress per seed; `train` is the same path for one seed."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -79,6 +80,27 @@ def test_an_interrupted_call_continues_where_it_stopped(tmp_path, dataset):
         assert resumed[seed]["resumed_at"] == 20 and full[seed]["resumed_at"] == 0
         assert losses(history(seed_dir(tmp_path / "run", seed))) == losses(history(seed_dir(tmp_path / "full", seed)))
         assert load_file(str(seed_dir(tmp_path / "run", seed) / "policy.safetensors")).keys()
+
+
+def test_seeds_trained_apart_and_stopped_continue_apart_when_asked_to_stack(tmp_path, dataset):
+    """Seed 2 finished and seed 3 stopped mid-way, one at a time: a stacked call has no step
+    both can start a stack from, so each continues from its own checkpoints."""
+    common = dict(algo="iql", steps=40, config=TINY, log_every=10, checkpoint_every=20)
+    train_seeds(dataset, tmp_path / "full", seeds=[2, 3], stacked=False, **common)
+
+    def crash_seed_3_at_30(record):
+        if 3 in record["seeds"] and record["step"] == 30:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train_seeds(dataset, tmp_path / "run", seeds=[2, 3], on_log=crash_seed_3_at_30, stacked=False, **common)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "starting over" would be a warning
+        resumed = train_seeds(dataset, tmp_path / "run", seeds=[2, 3], stacked=True, **common)
+    assert resumed[2]["resumed_at"] == 40 and resumed[3]["resumed_at"] == 20
+    assert resumed[2]["stacked_with"] == [2] and resumed[3]["stacked_with"] == [3]
+    for seed in (2, 3):
+        assert losses(history(seed_dir(tmp_path / "run", seed))) == losses(history(seed_dir(tmp_path / "full", seed)))
 
 
 def test_a_diverging_training_saves_no_policy(tmp_path, dataset):

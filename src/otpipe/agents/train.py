@@ -35,7 +35,7 @@ import numpy as np
 
 from otpipe import checkpoint
 from otpipe.agents.learner import Learner
-from otpipe.agents.loop import StackRun, default_fused, seed_groups, train_stack
+from otpipe.agents.loop import StackRun, checkpoints, default_fused, seed_groups, train_stack
 
 # check_labeller and training_data live in the registry; the flows import them from here.
 from otpipe.agents.registry import LEARNERS, check_labeller, make_learner, training_data  # noqa: F401
@@ -121,6 +121,19 @@ def _write_run(
     return summary
 
 
+def _resumable(groups: list[list[int]], checkpoint_dirs: Mapping[int, Path]) -> list[list[int]]:
+    """`groups`, but a group whose seeds' latest checkpoints are at different steps split
+    into single seeds.  A stack starts from a step all its seeds have, so seeds trained
+    one at a time before (another version, `OTPIPE_STACKED=0`) and stopped would start
+    over together; apart, each continues from its own checkpoint."""
+
+    def latest(seed: int) -> int:
+        found = checkpoints(checkpoint_dirs[seed])
+        return found[0][0] if found else 0
+
+    return [part for g in groups for part in ([g] if len({latest(s) for s in g}) == 1 else [[s] for s in g])]
+
+
 def _train_runs(
     dataset_dir: str | Path,
     run_dirs: Mapping[int, Path],
@@ -166,6 +179,7 @@ def _train_runs(
             on_log({**record, "last_scores": dict(scores)})
 
     groups = seed_groups(learner, seeds) if stacked is None else [seeds] if stacked else [[s] for s in seeds]
+    groups = _resumable(groups, {seed: run_dirs[seed] / CHECKPOINT_DIR for seed in seeds})
     fused = default_fused() if fused is None else fused
     summaries = {}
     for group in groups:
