@@ -338,7 +338,12 @@ def seed_groups(learner: Learner, seeds: Sequence[int]) -> list[list[int]]:
         return [seeds]
     groups = [seeds[i : i + devices] for i in range(0, len(seeds), devices)]
     # a last group that cannot put one seed on each of its devices would stack on one
-    return [part for g in groups for part in ([g] if len(seed_devices(len(g))) == len(g) else [[s] for s in g])]
+    return split_unless(groups, lambda group: len(seed_devices(len(group))) == len(group))
+
+
+def split_unless(groups: list[list[int]], together: Callable[[list[int]], bool]) -> list[list[int]]:
+    """`groups` in order, each that `together` rejects split into single seeds."""
+    return [part for group in groups for part in ([group] if together(group) else [[s] for s in group])]
 
 
 # ---------------------------------------------------------------- checkpoints

@@ -35,7 +35,7 @@ import numpy as np
 
 from otpipe import checkpoint
 from otpipe.agents.learner import Learner
-from otpipe.agents.loop import StackRun, checkpoints, default_fused, seed_groups, train_stack
+from otpipe.agents.loop import StackRun, checkpoints, default_fused, seed_groups, split_unless, train_stack
 
 # check_labeller and training_data live in the registry; the flows import them from here.
 from otpipe.agents.registry import LEARNERS, check_labeller, make_learner, training_data  # noqa: F401
@@ -131,7 +131,7 @@ def _resumable(groups: list[list[int]], checkpoint_dirs: Mapping[int, Path]) -> 
         found = checkpoints(checkpoint_dirs[seed])
         return found[0][0] if found else 0
 
-    return [part for g in groups for part in ([g] if len({latest(s) for s in g}) == 1 else [[s] for s in g])]
+    return split_unless(groups, lambda group: len({latest(seed) for seed in group}) == 1)
 
 
 def _train_runs(
