@@ -9,8 +9,8 @@ config's `create()` imports when a learner is actually built:
 
 Flags (class attributes): `needs_labels` (trains on a reward-labelled dataset),
 `needs_experts` (also reads the expert demos), `trains_on_experts` (its dataset *is*
-the expert demos), `stacks_on_cpu` (its seeds train faster stacked than one at a time
-on a CPU, `loop.seed_groups`).
+the expert demos), `stacks_on_cpu` (on a CPU its seeds train faster as one vmapped stack than
+one at a time; where not, at most one seed a core: `loop.seed_groups`).
 """
 
 from __future__ import annotations
