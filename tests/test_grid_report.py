@@ -183,6 +183,13 @@ def test_runs_over_some_datasets_each_merge_into_one_report():
     assert "commit abc, wall 1.0 h, trainings 1.5 h: hopper-medium (iql+true, iql+ot)\n" in three
     assert "commit def, wall 1.0 h, trainings 0.5 h: hopper-medium (demodice)\n" in three
     assert "trainings 0.0 h: walker2d-medium\n" in three  # a whole row from one run: its name alone
+    # The grid's time so far: the runs' wall times summed, and every cell's training time.
+    assert "- **in all**: wall 3.0 h over 3 runs, trainings 2.0 h\n" in three
+    assert "**in all**" not in grid_markdown(merge_results([first]), load_published(), ["report-table1"])
+    unrecorded_one = merge_results([first, {**second, "wall_s": None}])
+    assert "- **in all**: wall 1.0 h over 2 runs, 1 of them without a recorded time, trainings 1.5 h\n" in (
+        grid_markdown(unrecorded_one, load_published(), ["report-table1"])
+    )
     most = part("2026-12-18", "def", cell("walker2d-medium-v2", demodice=ok(1.0)))
     assert "walker2d-medium (iql+true, iql+ot)\n" in grid_markdown(
         merge_results([first, second, most]), load_published(), ["report-table1"]
