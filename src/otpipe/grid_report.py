@@ -287,7 +287,7 @@ def _runs_markdown(results: Mapping) -> list[str]:
                 f"- run of {part.get('date', '?')}, commit {part.get('commit') or 'not recorded'}, wall {hours}"
                 f"{reused}, trainings {training_h:.1f} h{datasets}"
             )
-    lines += _total_line(results, lines)
+    lines += _total_line(results)
     if results.get("missing"):
         lines.append(f"- **not run yet**: {', '.join(results['missing'])}")
     if lacking:
@@ -296,17 +296,17 @@ def _runs_markdown(results: Mapping) -> list[str]:
     return (["Runs:", ""] + lines + [""] + _finishing_commands(results)) if lines else []
 
 
-def _total_line(results: Mapping, run_lines: Sequence[str]) -> list[str]:
-    """The grid's wall time so far, summed over its runs (the parts' own `wall_s`; a run
-    that recorded none adds nothing, and the line says how many did not), and the
-    trainings' time over all cells; said only where there are several runs to sum."""
+def _total_line(results: Mapping) -> list[str]:
+    """The grid's time so far, where several runs were merged: their wall times (the sum
+    `merge_results` keeps; a run that recorded none adds nothing, and the line says how
+    many did not) and every cell's training time."""
     parts = results.get("parts") or []
-    if len(run_lines) < 2:
+    if len(parts) < 2:
         return []
-    wall_h = sum(part.get("wall_s") or 0.0 for part in parts) / 3600
+    wall_h = (results.get("wall_s") or 0.0) / 3600
     unrecorded = sum(1 for part in parts if not part.get("wall_s"))
     unrecorded_text = f", {unrecorded} of them without a recorded time" if unrecorded else ""
-    training_h = sum(r.get("train_s") or 0.0 for cell in results["cells"] for r in _cell_methods(cell).values()) / 3600
+    training_h = sum(r.get("train_s") or 0.0 for cell in results["cells"] for r in cell["methods"].values()) / 3600
     return [f"- **in all**: wall {wall_h:.1f} h over {len(parts)} runs{unrecorded_text}, trainings {training_h:.1f} h"]
 
 
