@@ -1,6 +1,6 @@
 """A stop request (Ctrl-C, SIGTERM) ends the long loops: a training that runs in a worker
-thread, as a Prefect task's does, at a checkpoint the same call resumes from, and a
-dataset's generation, with nothing written."""
+thread, as a Prefect task's does, at a checkpoint the same call resumes from, a
+dataset's generation and a labelling, with nothing written."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import pytest
 from otpipe import stopping
 from otpipe.agents import loop
 from otpipe.data.generate import make_dataset
+from otpipe.labelling.label import label_dataset
 from tests.helpers import losses, random_data, tiny_learner
 
 
@@ -101,3 +102,19 @@ def test_a_stop_request_ends_a_datasets_generation_with_nothing_written(tmp_path
     assert list(tmp_path.iterdir()) == []
     stopping.clear()
     assert make_dataset("hopper-random", tmp_path / "d", transitions=3000).meta.transitions == 3000
+
+
+def test_a_stop_request_ends_a_labelling_before_its_next_shard_with_nothing_written(tmp_path, handlers):
+    source = make_dataset("hopper-random", tmp_path / "d", transitions=300, episodes_per_shard=5).path
+    shards = []
+
+    def stop_after_the_first(done, total):
+        shards.append((done, total))
+        stopping.request("a test")
+
+    with pytest.raises(stopping.Stopped, match=r"labelling .*part-00001.*\(seabo, nothing written\)"):
+        label_dataset(source, tmp_path / "labelled", method="seabo", experts=1, on_shard=stop_after_the_first)
+    assert shards[0][0] == 1 and shards[0][1] > 1  # stopped between shards, not after the last
+    assert not (tmp_path / "labelled").exists()
+    stopping.clear()
+    assert label_dataset(source, tmp_path / "labelled", method="seabo", experts=1).meta.labeller["method"] == "seabo"

@@ -5,9 +5,12 @@ how a worker cancels a flow run) the main thread gets the interrupt and then wai
 for those threads to finish: a training of hours kept the process alive for hours.
 So the signal also sets a process-wide flag (`on_signals` installs the handlers,
 chained before whatever handled the signal before), and the loops that run long
-(training, after each chunk of updates; dataset generation, every 1,000 transitions)
-check it (`check`) and stop by raising `Stopped`, a training after saving a checkpoint
-at the step it reached, so that the same command continues from there.
+(training, after each chunk of updates; dataset generation, every 1,000 transitions;
+labelling, before each shard) check it (`check`) and stop by raising `Stopped`, a
+training after saving a checkpoint at the step it reached, so that the same command
+continues from there. The flag is this process's: a shard already running on a Dask
+worker process runs to its end (its labels are written atomically, and cached for the
+rerun).
 """
 
 from __future__ import annotations

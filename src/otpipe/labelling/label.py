@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from otpipe import stopping
 from otpipe.data.experts import ExpertSpec, select_experts
 from otpipe.data.quality import label_statistics
 from otpipe.data.schema import Dataset, read_dataset, read_shard, shard_paths, write_dataset
@@ -59,6 +60,9 @@ class Labeller:
 
 def label_shard(dataset: str | Path, shard: str | Path | None, experts: Dataset, labeller: Labeller) -> pa.Table:
     """Rewards for the rows of `shard` of `dataset` (every row for `shard=None`)."""
+    # A stop request (Ctrl-C, SIGTERM) ends a labelling between shards: the shards still
+    # queued in a flow's thread pool fail at once instead of running to the end.
+    stopping.check(f"labelling {shard or dataset} ({labeller.method}, nothing written)")
     part = read_dataset(dataset) if shard is None else read_shard(dataset, shard)
     labels = get_labeller(labeller.method)(part, experts, labeller.config)
     rewards = np.asarray(labels.rewards, np.float32)
