@@ -460,8 +460,11 @@ def grid_report_cmd(
     out: Path = typer.Option(..., help="the report folder to write (report.md, results.json, scores.png, curves.png)"),
     config: Optional[Path] = typer.Option(None, help="the grid config: its datasets' order, and those not run yet"),
 ) -> None:
-    """One report from several runs of a grid (a grid too long for one sitting, run a few
-    datasets at a time: `otpipe grid CONFIG --set 'only=[hopper-medium]'`)."""
+    r"""One report from several runs of a grid, each over some of its datasets.
+
+    A grid too long for one sitting runs a few datasets at a time
+    (`otpipe grid CONFIG --set 'only=\[hopper-medium]'`).
+    """  # `\[`: the help is Rich markup, where `[hopper-medium]` would be a style tag
     from otpipe.grid_report import merge_results, write_grid_report
 
     with user_errors():
