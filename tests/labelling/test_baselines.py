@@ -138,6 +138,21 @@ def test_oril_seed_changes_the_labels_and_the_loss_falls():
     assert losses.shape == (300,) and losses[-50:].mean() < losses[:50].mean() - 0.03
 
 
+def test_oril_reports_the_pu_risk_diverging_into_saturated_labels():
+    # No expert-like states among the unlabeled ones, where eta = 0.5 claims half: the
+    # published (unclamped) risk falls below 0 and keeps falling, and the labels go to 0 or
+    # 1; the nnPU variant stops the bracket at 0, and its labels stay graded.
+    from otpipe.labelling.oril import saturated
+
+    data = dataset_of(random_episode(seed=3), random_episode(seed=4))
+    experts = dataset_of(expert_episode())
+    published, clamped = (label("oril", data, experts, steps=3000, non_negative=nn) for nn in (False, True))
+    assert published.info["max_final_loss"] < -1.0 < 0.0 < clamped.info["max_final_loss"]
+    for labels in (published, clamped):
+        assert labels.info["saturated_labels"] == int(saturated(np.asarray(labels.rewards)).sum())
+    assert published.info["saturated_labels"] > len(published.rewards) // 4 > clamped.info["saturated_labels"]
+
+
 def test_pu_loss_is_the_published_formula_and_clamps_when_non_negative():
     bce = lambda p, y: -(y * np.log(p) + (1 - y) * np.log(1 - p))  # noqa: E731
     sig = lambda x: 1 / (1 + np.exp(-x))  # noqa: E731

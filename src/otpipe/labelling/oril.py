@@ -9,6 +9,13 @@ dataset's (unlabeled, which holds expert-like states too) with the PU loss
 the negative-class risk, can go below 0, i.e. overfit; `non_negative=True` clamps it
 at 0 (the nnPU variant).  The reward of a transition is the probability `R(s_t)`.
 
+The bracket is unbounded below: when the expert's states can be told from most of the
+unlabeled ones (fewer expert-like states among them than `eta` claims), raising the
+expert logits lowers it without end, the loss diverges and the labels become 0 or 1, a
+classifier's verdict rather than a graded reward.  The report says so:
+`max_final_loss` (the mean of the last 100 updates' losses) and `saturated_labels`
+(the labels within 1e-3 of 0 or 1).
+
 Training is one jitted `lax.scan` over `steps` Adam updates, each on `batch_size`
 expert and `batch_size` unlabeled states drawn with replacement inside jit, so the
 labels are a function of the data and `seed` alone.  The reference code trains the
@@ -36,6 +43,7 @@ from otpipe.labelling.registry import Labels
 from otpipe.nn.networks import MLP
 
 APPLY_CHUNK = 1 << 16  # states per discriminator call when labelling
+SATURATION = 1e-3  # a label this close to 0 or 1 counts as saturated in the report
 
 
 def pu_loss(expert_logits: jax.Array, unlabeled_logits: jax.Array, eta: float, non_negative: bool = False) -> jax.Array:
@@ -113,7 +121,13 @@ def oril_rewards(
     return discriminator_rewards(params, states, config), losses
 
 
+def saturated(rewards: np.ndarray) -> np.ndarray:
+    """The labels within `SATURATION` of 0 or 1: where the discriminator is sure either way."""
+    return (rewards < SATURATION) | (rewards > 1.0 - SATURATION)
+
+
 def oril_labeller(dataset: Dataset, experts: Dataset, config: ORILConfig) -> Labels:
     rewards, losses = oril_rewards(dataset.column("observation"), experts.column("observation"), config)
     tail = losses[-min(len(losses), 100) :]
-    return Labels(rewards, {"max_final_loss": float(tail.mean())})
+    # A final loss far below 0 and most labels saturated: the PU risk diverged (module doc).
+    return Labels(rewards, {"max_final_loss": float(tail.mean()), "saturated_labels": int(saturated(rewards).sum())})
