@@ -453,7 +453,7 @@ def plot_grid(results: Mapping, published: Published, tables: Sequence[str], pat
             result = cell["methods"].get(name)
             stats = None if result is None or result.get("error") else _mean_std(result["scores"])
             if stats is not None:
-                ax.bar(i, stats[0], color=f"C{i % 10}", alpha=0.75)
+                ax.bar(i, stats[0], color=plt.get_cmap("tab20")(i % 20), alpha=0.75)  # C0-C9 repeat past 10
                 ax.scatter([i] * len(result["scores"]), result["scores"], color="k", s=8, zorder=3)
             mark = _published_for(published, tables, cell["published_as"], method_id(name))
             if mark is not None:
