@@ -85,6 +85,9 @@ optional_methods:
   - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}
   - {labeller: none, learner: bc}
   - {labeller: none, learner: bc10}
+  # ORIL with the nnPU loss (clamped at 0): the published loss diverged on walker2d-medium-replay
+  # (docs/methods.md#oril)
+  - {labeller: oril, learner: iql, variant: nnpu, labeller_params: {non_negative: true}}
 tables: [report-table1, report-table4, report-table6, report-table7, report-table2, report-table5, otr-seabo-locomotion]
 # One training at a time: a stack of seeds already spreads over both cores (cores are JAX
 # devices); two IQL stacks at once made about 230 seed-updates/s in all (the grid's

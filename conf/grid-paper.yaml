@@ -60,5 +60,6 @@ optional_methods:
   - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}
   - {labeller: none, learner: bc}
   - {labeller: none, learner: bc10}
+  - {labeller: oril, learner: iql, variant: nnpu, labeller_params: {non_negative: true}}  # docs/methods.md#oril
 tables: [report-table1, report-table4, report-table6, report-table7, report-table2, report-table5, otr-seabo-locomotion]
 runner: {kind: local}

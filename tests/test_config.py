@@ -181,6 +181,11 @@ def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_loco
         assert (methods["iql+true"].learner_config.expectile, ot.learner_config.reward_bias) == (0.9, -2.0)
     ot = {m.name: m for m in cells["hopper-medium"].resolved()}["iql+ot"]
     assert (ot.labeller_config.alpha, ot.labeller_config.beta, ot.labeller_config.divide_by_dim) == (5.0, 5.0, True)
+    # ORIL as published in the tables; its nnPU variant an optional row, on the grid's other ORIL settings
+    optional = {spec.name: cfg for spec, cfg in load_grid(grid, {"include_optional": True}).cells()}
+    oril = {m.name: m.labeller_config for m in optional["hopper-medium"].resolved() if m.labeller == "oril"}
+    assert (oril["iql+oril"].non_negative, oril["iql+oril@nnpu"].non_negative) == (False, True)
+    assert oril["iql+oril@nnpu"].learning_rate == oril["iql+oril"].learning_rate == 1e-4
 
 
 def test_a_grid_part_can_run_some_of_its_rows_methods():
