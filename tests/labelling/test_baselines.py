@@ -141,7 +141,7 @@ def test_oril_seed_changes_the_labels_and_the_loss_falls():
 def test_oril_reports_the_pu_risk_diverging_into_saturated_labels():
     # No expert-like states among the unlabeled ones, where eta = 0.5 claims half: the
     # published (unclamped) risk falls below 0 and keeps falling, and the labels go to 0 or
-    # 1; the nnPU variant stops the bracket at 0, and its labels stay graded.
+    # 1; the nnPU variant stops the bracket at 0, and here its labels stay graded.
     from otpipe.labelling.oril import saturated
 
     data = dataset_of(random_episode(seed=3), random_episode(seed=4))
