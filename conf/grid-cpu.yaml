@@ -85,6 +85,9 @@ optional_methods:
   - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}
   - {labeller: none, learner: bc}
   - {labeller: none, learner: bc10}
+  # BC on all of the data (10% BC's learner keeping every episode): what the weighted BC of
+  # DemoDICE and IQL's actor reweights
+  - {labeller: none, learner: bc10, variant: all, learner_params: {top_fraction: 1.0}}
   # ORIL with the nnPU loss (clamped at 0): the published loss diverged on walker2d-medium-replay
   # (docs/methods.md#oril)
   - {labeller: oril, learner: iql, variant: nnpu, labeller_params: {non_negative: true}}

@@ -60,6 +60,7 @@ optional_methods:
   - {labeller: seabo, learner: iql, learner_params: {reward_scaling: none}}
   - {labeller: none, learner: bc}
   - {labeller: none, learner: bc10}
+  - {labeller: none, learner: bc10, variant: all, learner_params: {top_fraction: 1.0}}  # BC on all of the data
   - {labeller: oril, learner: iql, variant: nnpu, labeller_params: {non_negative: true}}  # docs/methods.md#oril
 tables: [report-table1, report-table4, report-table6, report-table7, report-table2, report-table5, otr-seabo-locomotion]
 runner: {kind: local}

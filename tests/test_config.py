@@ -186,6 +186,9 @@ def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_loco
     oril = {m.name: m.labeller_config for m in optional["hopper-medium"].resolved() if m.labeller == "oril"}
     assert (oril["iql+oril"].non_negative, oril["iql+oril@nnpu"].non_negative) == (False, True)
     assert oril["iql+oril@nnpu"].learning_rate == oril["iql+oril"].learning_rate == 1e-4
+    # BC on all of the data beside 10% BC: the same learner, keeping every episode
+    bc = {m.name: m.learner_config for m in optional["hopper-medium"].resolved() if m.learner == "bc10"}
+    assert (bc["bc10+none"].top_fraction, bc["bc10+none@all"].top_fraction) == (0.1, 1.0)
 
 
 def test_a_grid_part_can_run_some_of_its_rows_methods():
