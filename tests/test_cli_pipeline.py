@@ -119,6 +119,14 @@ def test_label_and_train_on_the_command_line_take_the_datasets_familys_settings(
     assert read_dataset(tmp_path / "demo").meta.extra["expert_episode_ids"] == by_distance
 
 
+def test_a_command_off_a_terminal_prints_its_progress_as_lines(tmp_path, make_dataset):
+    # Rich draws no bar into a log file; the command must still say how far it is
+    tiny = ["--steps", "4", "--log-every", "2", "--param", "hidden=[8, 8]", "--param", "batch_size=4"]
+    result = runner.invoke(app, ["train", str(make_dataset()), "--out", str(tmp_path / "run"), *tiny])
+    assert result.exit_code == 0, result.output
+    assert "training iql: 2/4 updates" in result.output and "training iql: 4/4 updates" in result.output
+
+
 def test_train_refuses_unlabelled_data(tmp_path, make_dataset):
     path = make_dataset(rewards=False)
     result = runner.invoke(app, ["train", str(path), "--out", str(tmp_path / "run"), "--steps", "5"])

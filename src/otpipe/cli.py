@@ -28,6 +28,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from otpipe.progress import ProgressLog
+
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Reward-free offline RL by optimal transport.")
 data_app = typer.Typer(no_args_is_help=True, help="Datasets: make, import, export, inspect.")
 import_app = typer.Typer(no_args_is_help=True, help="Import a dataset from D4RL, Minari or Parquet logs.")
@@ -86,7 +88,43 @@ def family_params(family: str, name: str, settings: dict, given: dict) -> dict:
     return {**settings, **given}
 
 
-def step_progress(description: str, total: int) -> Progress:
+class LineProgress:
+    """Rich's `Progress` calls, answered with plain lines (`otpipe.progress.ProgressLog`).
+
+    Off a terminal (a log file, CI, `nohup`) Rich draws no bar and a long command would
+    print nothing until it ends; there each task prints done/total, rate and ETA at most
+    every 30 s, and its last line.
+    """
+
+    def __init__(self, description: str, unit: str):
+        self.description, self.unit = description, unit
+        self.tasks: list[list] = []  # [ProgressLog, done] per task
+
+    def __enter__(self) -> "LineProgress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def add_task(self, name: str, total: Optional[int] = None) -> int:
+        log = ProgressLog(self.description, total, self.unit, log=lambda line: console.print(line, highlight=False))
+        self.tasks.append([log, 0])
+        return len(self.tasks) - 1
+
+    def update(self, task: int, completed: Optional[int] = None, total: Optional[int] = None) -> None:
+        log, done = self.tasks[task]
+        if total is not None:
+            log.total = total
+        self.tasks[task][1] = done = done if completed is None else completed
+        log.update(done)
+
+    def advance(self, task: int, n: int) -> None:
+        self.update(task, completed=self.tasks[task][1] + n)
+
+
+def step_progress(description: str, total: int, unit: str = "steps") -> Progress | LineProgress:
+    if not console.is_terminal:
+        return LineProgress(description, unit)
     return Progress(
         TextColumn(description),
         BarColumn(),
@@ -119,7 +157,7 @@ def data_make(
 
     with user_errors():
         total = transitions or default_transitions(name)
-        with step_progress(f"making {name}", total) as progress:
+        with step_progress(f"making {name}", total, "transitions") as progress:
             task = progress.add_task(name, total=total)
             dataset = make_dataset(
                 name,
@@ -205,7 +243,9 @@ def data_experts(
     console.print(f"wrote {experts.meta.episodes} expert episodes ({experts.meta.transitions:,} transitions) to {out}")
 
 
-def download_progress() -> Progress:
+def download_progress() -> Progress | LineProgress:
+    if not console.is_terminal:
+        return LineProgress("downloading", "bytes")
     return Progress(
         TextColumn("downloading"),
         BarColumn(),
@@ -301,7 +341,7 @@ def label_cmd(
     with user_errors():
         family, settings, _ = dataset_family(dataset)
         params = family_params(family, method, settings.labeller_params(method), parse_assignments(param, "--param"))
-        with step_progress(f"labelling with {method}", 0) as progress:
+        with step_progress(f"labelling with {method}", 0, "shards") as progress:
             bar = progress.add_task(method, total=None)
             labelled = label_dataset(
                 dataset,
@@ -355,7 +395,7 @@ def train_cmd(
         own = settings.learner_params((meta.labeller or {}).get("method", "none"), algo)
         params = family_params(family, algo, own, parse_assignments(param, "--param"))
         config = learner_config(algo, params, steps)  # typed: a bad value fails here, before any training
-        with step_progress(f"training {algo}", steps) as progress:
+        with step_progress(f"training {algo}", steps, "updates") as progress:
             task = progress.add_task(algo, total=steps)
             summary = train(
                 dataset,

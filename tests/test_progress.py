@@ -1,7 +1,7 @@
 """Progress lines: rate, ETA and a note, at most one per interval, always the last."""
 
-from tasks import progress
-from tasks.progress import ProgressLog
+from otpipe import progress
+from otpipe.progress import ProgressLog
 
 
 def test_progress_lines_are_rate_limited_and_carry_rate_eta_and_note(monkeypatch):
@@ -32,3 +32,12 @@ def test_the_rate_forgets_a_pause_once_it_is_a_window_of_lines_back(monkeypatch)
     rates = [line.split("(")[1].split(" ")[0] if "(" in line else None for line in lines]
     # over the last 3 lines: the pause weighs while in the window, then is gone
     assert rates == [None, "10", "0.58", "0.85", "0.85", "10"]  # 600/1030, 900/1060, 900/1060, 900/90
+
+
+def test_a_total_not_known_yet_gives_lines_of_done_alone():
+    lines = []
+    log = ProgressLog("download", None, "bytes", log=lines.append, every_s=0)
+    log.update(10)
+    log.total = 20  # learnt later, as a download's length or a labelling's shard count
+    log.update(20)
+    assert lines[0] == "download: 10 bytes" and lines[-1].startswith("download: 20/20 bytes")
