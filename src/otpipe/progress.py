@@ -56,4 +56,3 @@ class ProgressLog:
         )
         of = f"/{self.total:,}" if self.total else ""
         self.log(f"{self.what}: {done:,}{of} {self.unit}{speed}{eta}{', ' + note if note else ''}")
-
