@@ -107,7 +107,8 @@ class LineProgress:
         return None
 
     def add_task(self, name: str, total: Optional[int] = None) -> int:
-        log = ProgressLog(self.description, total, self.unit, log=lambda line: console.print(line, highlight=False))
+        print_line = lambda line: console.print(line, highlight=False, markup=False)  # noqa: E731
+        log = ProgressLog(self.description, total, self.unit, log=print_line)
         self.tasks.append([log, 0])
         return len(self.tasks) - 1
 

@@ -2,11 +2,12 @@
 
 A training reports after each chunk of updates and a labelling after each shard, but a
 line goes to the log at most every `every_s` seconds (and at the end), so a long run
-shows a steady heartbeat, not a flood. The lines go to a `log` callable: the Prefect run
-logger in the tasks (`tasks.progress`), the console in the CLI off a terminal. A total
-not known yet (0 or None) gives lines of done alone. The rate is over the last `window` lines, not
+shows a steady heartbeat, not a flood. The rate is over the last `window` lines, not
 since the start: a pause, or minutes of compiling at the start, leave the ETA once
-they are that far back.
+they are that far back. A total not known yet (0 or None) gives lines of done alone.
+
+The lines go to a `log` callable: in the tasks the Prefect run's logger
+(`tasks.progress`), in the CLI off a terminal the console.
 """
 
 from __future__ import annotations
