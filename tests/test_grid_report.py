@@ -7,6 +7,7 @@ from otpipe.grid_report import (
     grid_markdown,
     mean_curve,
     merge_results,
+    panel_methods,
     plot_curves,
     plot_grid,
     table_markdown,
@@ -143,6 +144,14 @@ def test_the_convergence_section_says_where_iql_on_true_rewards_reaches_the_beha
     text = grid_markdown(variant, load_published(), ["report-table1"])
     assert "Does iql+true reach" in text and "#### Does iql+true@t1 reach" in text
     assert "iql+true@t1's final score reached it on 1 of 1 datasets" in text
+
+
+def test_each_datasets_panel_shows_the_methods_run_on_it_or_published_for_it():
+    hopper, walker, random = panel_methods(RESULTS["cells"], load_published(), ["report-table1"])
+    assert hopper == ["iql+true", "iql+ot", "iql+oril", "demodice+none", "iql+uds"]
+    # walker2d-medium ran two methods; the table's other two are its published ticks alone
+    assert walker == ["iql+true", "iql+ot", "iql+oril", "demodice+none"]
+    assert random == ["iql+true"]  # no published row: what ran, nothing else
 
 
 def test_figures_are_written(tmp_path):

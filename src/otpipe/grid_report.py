@@ -441,26 +441,43 @@ def _save(plt, fig, path: Path) -> Path:
     return path
 
 
+def panel_methods(cells: Sequence[Mapping], published: Published, tables: Sequence[str]) -> list[list[str]]:
+    """The methods each dataset's panel shows: those run on it or published for it, in the
+    grid's order (a part that ran three methods on one dataset leaves the others' panels
+    free of its empty slots)."""
+    methods = list(dict.fromkeys(name for cell in cells for name in cell["methods"]))
+    return [
+        [
+            name
+            for name in methods
+            if name in cell["methods"] or _published_for(published, tables, cell["published_as"], method_id(name))
+        ]
+        for cell in cells
+    ]
+
+
 def plot_grid(results: Mapping, published: Published, tables: Sequence[str], path: Path) -> Path:
     """Grouped bars per dataset: otpipe's mean with every seed as a dot, the published
-    number of the first table that has the cell as a black tick, the behaviour score dashed."""
+    number of the first table that has the cell as a black tick, the behaviour score dashed.
+    A method keeps its colour in every panel."""
     cells = results["cells"]
     methods = list(dict.fromkeys(name for cell in cells for name in cell["methods"]))
-    plt, fig, axes = _figure(len(cells), width=max(4.2, 0.55 * len(methods) + 1.5))
-    for ax, cell in zip(axes, cells):
-        x = np.arange(len(methods))
-        for i, name in enumerate(methods):
+    shown = panel_methods(cells, published, tables)
+    plt, fig, axes = _figure(len(cells), width=max(4.2, 0.55 * max(map(len, shown), default=0) + 1.5))
+    for ax, cell, names in zip(axes, cells, shown):
+        for i, name in enumerate(names):
+            colour = plt.get_cmap("tab20")(methods.index(name) % 20)
             result = cell["methods"].get(name)
             stats = None if result is None or result.get("error") else _mean_std(result["scores"])
             if stats is not None:
-                ax.bar(i, stats[0], color=plt.get_cmap("tab20")(i % 20), alpha=0.75)  # C0-C9 repeat past 10
+                ax.bar(i, stats[0], color=colour, alpha=0.75)
                 ax.scatter([i] * len(result["scores"]), result["scores"], color="k", s=8, zorder=3)
             mark = _published_for(published, tables, cell["published_as"], method_id(name))
             if mark is not None:
                 ax.plot([i - 0.4, i + 0.4], [mark, mark], color="k", lw=2)
         if cell.get("behaviour") is not None:
             ax.axhline(cell["behaviour"], ls="--", color="grey", lw=1)
-        ax.set_xticks(x, methods, rotation=60, ha="right", fontsize=7)
+        ax.set_xticks(np.arange(len(names)), names, rotation=60, ha="right", fontsize=7)
         ax.set_title(cell["dataset"], fontsize=9)
         ax.set_ylabel("normalized score", fontsize=8)
     fig.suptitle("otpipe (bars, dots: seeds), published (black ticks), behaviour (dashed)", fontsize=9)
