@@ -99,6 +99,9 @@ def test_losses_fall_and_expert_pairs_get_the_weight(datasets):
     )
     a_unlabeled = advantages(state, cfg, data["observation"], data["action"], data["next_observation"])
     assert a_expert.mean() > a_unlabeled.mean() + 1.0
+    # the library's A (what benchmarks.demodice_weights reads) is this formula
+    expert_rows = (data["expert_observation"], data["expert_action"], data["expert_next_observation"])
+    np.testing.assert_allclose(demodice.advantages(state, *expert_rows, cfg), a_expert, rtol=1e-5, atol=1e-5)
     policy = learner.policy(state)
     # (Unweighted, the union's random actions at the same states pull it ~0.4 away.)
     assert np.abs(policy(data["expert_observation"]) - EXPERT_ACTION).mean() < 0.2

@@ -88,6 +88,27 @@ def init(key, data, cfg: DemoDICEConfig = DemoDICEConfig()) -> DemoDICEState:
     )
 
 
+def advantage(nu, cost, obs, next_obs, discount: float):
+    """A = -c(s, a) + discount * nu(s') - nu(s): the exponent of the actor's weights."""
+    return -cost + discount * nu(next_obs) - nu(obs)
+
+
+def discriminator_logits(state: DemoDICEState, obs, act, cfg: DemoDICEConfig) -> jnp.ndarray:
+    """D(s, a) of a trained state on raw (unstandardised) states: the cost is -D."""
+    _, _, disc_net = networks(act.shape[-1], cfg)
+    return disc_net.apply({"params": state.disc}, standardise(obs, state.obs_mean, state.obs_std), act)
+
+
+def advantages(state: DemoDICEState, obs, act, next_obs, cfg: DemoDICEConfig) -> jnp.ndarray:
+    """A on raw (unstandardised) transitions, from a trained state's D and nu: what its
+    actor's weights `exp(A / (1 + alpha))` are made of (`benchmarks.demodice_weights`)."""
+    _, nu_net, _ = networks(act.shape[-1], cfg)
+    norm = lambda s: standardise(s, state.obs_mean, state.obs_std)
+    nu = lambda s: nu_net.apply({"params": state.nu}, s)
+    cost = -discriminator_logits(state, obs, act, cfg)
+    return advantage(nu, cost, norm(obs), norm(next_obs), cfg.discount)
+
+
 def input_gradients(fn, x):
     """d fn(x_i) / d x_i for every row i (fn maps rows to scalars independently)."""
     return jax.grad(lambda x: fn(x).sum())(x)
@@ -125,7 +146,7 @@ def update(state: DemoDICEState, batch: dict, cfg: DemoDICEConfig) -> tuple[Demo
 
     def nu_loss(params):
         nu = lambda s: nu_net.apply({"params": params}, s)
-        adv = -cost + cfg.discount * nu(u_next) - nu(u_obs)
+        adv = advantage(nu, cost, u_obs, u_next, cfg.discount)
         scale = 1.0 + cfg.alpha
         log_mean_exp = jax.nn.logsumexp(adv / scale) - jnp.log(n)
         linear = (1.0 - cfg.discount) * nu(init_obs).mean()

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from otpipe.agents import weighting
 from otpipe.agents.configs import IQLConfig
 from otpipe.agents.learner import Learner
 from otpipe.nn.networks import Critic, GaussianPolicy, TwinCritic, gaussian_log_prob
@@ -58,16 +59,10 @@ def advantages(state: IQLState, batch: dict, cfg: IQLConfig) -> jnp.ndarray:
 
 def weight_spread(adv: np.ndarray, temperature: float, max_weight: float, top: float = 0.05) -> dict[str, float]:
     """How the actor's weights at `temperature` spread over rows with advantages `adv`:
-    the effective sample size as a fraction of the rows ((sum w)^2 / sum w^2 / n: 1 when
-    all weigh the same, 1/n when one row carries all), the fraction at the clip, and the
-    share of the weight the top `top` fraction of rows carries."""
+    `weighting.spread` (effective sample fraction, the heaviest `top`'s share) and the
+    fraction at the clip."""
     w = np.asarray(advantage_weights(jnp.asarray(adv), 0.0, temperature, max_weight), np.float64)
-    heaviest = np.sort(w)[::-1][: max(1, int(round(top * w.size)))]
-    return {
-        "effective_fraction": float(w.sum() ** 2 / (w**2).sum() / w.size),
-        "clipped_fraction": float(np.mean(w >= max_weight)),
-        "top_share": float(heaviest.sum() / w.sum()),
-    }
+    return {**weighting.spread(w, top), "clipped_fraction": float(np.mean(w >= max_weight))}
 
 
 def networks(act_dim: int, cfg: IQLConfig):
