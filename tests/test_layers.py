@@ -31,6 +31,7 @@ LAYERS = [
             "otpipe.antmaze",
             "otpipe.published",
             "otpipe.events",
+            "otpipe.progress",
         ],
     ),
     (
