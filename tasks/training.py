@@ -30,6 +30,7 @@ def train_policy(
     import math
 
     from otpipe.agents.train import train_seeds
+    from otpipe.progress import evaluation_note
     from tasks.progress import ProgressLog
 
     if all((seed_run(out, seed) / "run.json").exists() for seed in seeds):
@@ -40,12 +41,11 @@ def train_policy(
     )
 
     def on_log(record: dict) -> None:
-        scores = [f"{v:.1f}" for v in record["last_scores"].values() if v is not None]
         done, group = record["step"], [int(seed) for seed in record["seeds"]]
         if len(group) < len(seeds):  # stacks one after another (in order): count every seed's updates
             progress.total = steps * len(seeds)
             done = steps * seeds.index(group[0]) + done * len(group)
-        progress.update(done, f"last evaluation {', '.join(scores)}" if scores else "")
+        progress.update(done, evaluation_note(record))
 
     train_seeds(
         dataset,

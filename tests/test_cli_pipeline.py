@@ -1,6 +1,7 @@
 """`otpipe label`, `otpipe train`, `otpipe evaluate` on a tiny generated dataset."""
 
 import json
+import re
 
 from typer.testing import CliRunner
 
@@ -122,9 +123,13 @@ def test_label_and_train_on_the_command_line_take_the_datasets_familys_settings(
 def test_a_command_off_a_terminal_prints_its_progress_as_lines(tmp_path, make_dataset):
     # Rich draws no bar into a log file; the command must still say how far it is
     tiny = ["--steps", "4", "--log-every", "2", "--param", "hidden=[8, 8]", "--param", "batch_size=4"]
-    result = runner.invoke(app, ["train", str(make_dataset()), "--out", str(tmp_path / "run"), *tiny])
+    hopper = make_dataset(obs_dim=11, act_dim=3)  # evaluable in Hopper-v5
+    run = ["train", str(hopper), "--out", str(tmp_path / "run"), *tiny, "--eval-every", "2"]
+    result = runner.invoke(app, run)
     assert result.exit_code == 0, result.output
-    assert "training iql: 2/4 updates" in result.output and "training iql: 4/4 updates" in result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("training iql: ")]
+    assert lines[0].startswith("training iql: 2/4 updates") and lines[-1].startswith("training iql: 4/4 updates")
+    assert re.search(r", last evaluation -?\d+\.\d$", lines[-1]), lines  # the score of its last evaluation
 
 
 def test_train_refuses_unlabelled_data(tmp_path, make_dataset):

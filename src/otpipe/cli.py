@@ -28,7 +28,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from otpipe.progress import ProgressLog
+from otpipe.progress import ProgressLog, evaluation_note
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help="Reward-free offline RL by optimal transport.")
 data_app = typer.Typer(no_args_is_help=True, help="Datasets: make, import, export, inspect.")
@@ -112,12 +112,12 @@ class LineProgress:
         self.tasks.append([log, 0])
         return len(self.tasks) - 1
 
-    def update(self, task: int, completed: Optional[int] = None, total: Optional[int] = None) -> None:
+    def update(self, task: int, completed: Optional[int] = None, total: Optional[int] = None, note: str = "") -> None:
         log, done = self.tasks[task]
         if total is not None:
             log.total = total
         self.tasks[task][1] = done = done if completed is None else completed
-        log.update(done)
+        log.update(done, note)
 
     def advance(self, task: int, n: int) -> None:
         self.update(task, completed=self.tasks[task][1] + n)
@@ -408,7 +408,7 @@ def train_cmd(
                 eval_every=eval_every,
                 log_every=log_every,
                 experts_dir=experts,
-                on_log=lambda rec: progress.update(task, completed=rec["step"]),
+                on_log=lambda rec: progress.update(task, completed=rec["step"], note=evaluation_note(rec)),
             )
     console.print(f"trained {algo} for {steps:,} updates ({summary.get('updates_per_s', 0):.0f}/s) into {out}")
 

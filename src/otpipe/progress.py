@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 
 def _duration(seconds: float) -> str:
@@ -57,3 +57,10 @@ class ProgressLog:
         )
         of = f"/{self.total:,}" if self.total else ""
         self.log(f"{self.what}: {done:,}{of} {self.unit}{speed}{eta}{', ' + note if note else ''}")
+
+
+def evaluation_note(record: Mapping) -> str:
+    """A training progress line's note: each seed's latest score (a training's `on_log`
+    record carries them as `last_scores`), or nothing before the first evaluation."""
+    scores = [f"{v:.1f}" for v in record.get("last_scores", {}).values() if v is not None]
+    return f"last evaluation {', '.join(scores)}" if scores else ""
