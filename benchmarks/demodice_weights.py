@@ -18,31 +18,23 @@ Not part of `make bench` (one measurement of one run, no speed ratio).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
 from otpipe.agents import demodice, weighting
-from otpipe.agents.loop import latest_checkpoint, load_state
-from otpipe.agents.registry import make_learner
-from otpipe.data.schema import read_dataset
+from otpipe.agents.train import load_trained
 
 CHUNK = 50_000  # rows a forward pass, to bound memory on a 1M-row union
 
 
 def union_advantages(run: Path) -> tuple[np.ndarray, np.ndarray, float, dict]:
     """A on the dataset's rows and on the demos' rows, the run's alpha, and mean logits."""
-    record = json.loads((run / "run.json").read_text())
-    if record.get("algo") != "demodice":
-        raise SystemExit(f"{run}: an {record.get('algo')!r} run, not DemoDICE's")
-    path = latest_checkpoint(run / "checkpoints")
-    if path is None:
-        raise SystemExit(f"{run}: no checkpoint in {run / 'checkpoints'}")
-    learner = make_learner("demodice", record["steps"], record["config"])
-    data = learner.prepare_data(read_dataset(record["dataset"]["path"]), read_dataset(record["experts"]["path"]))
-    state = load_state(learner, data, record["seed"], path)
+    try:
+        learner, data, state = load_trained(run, "demodice", "DemoDICE's")
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
 
     def advantages(prefix: str) -> tuple[np.ndarray, float]:
         rows = [data[prefix + k] for k in demodice.SAMPLED]  # observation, action, next_observation

@@ -17,29 +17,21 @@ Not part of `make bench` (one measurement of one run, no speed ratio).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
 from otpipe.agents import iql
-from otpipe.agents.loop import latest_checkpoint, load_state
-from otpipe.agents.registry import make_learner
-from otpipe.data.schema import read_dataset
+from otpipe.agents.train import load_trained
 
 
 def run_advantages(run: Path, rows: int, seed: int = 0) -> tuple[np.ndarray, float]:
     """The advantages of `rows` random rows of the run's dataset, and its max weight."""
-    record = json.loads((run / "run.json").read_text())
-    if record.get("algo") != "iql":
-        raise SystemExit(f"{run}: an {record.get('algo')!r} run, not IQL's: it has no advantage weights")
-    path = latest_checkpoint(run / "checkpoints")
-    if path is None:
-        raise SystemExit(f"{run}: no checkpoint in {run / 'checkpoints'}")
-    learner = make_learner("iql", record["steps"], record["config"])
-    data = learner.prepare_data(read_dataset(record["dataset"]["path"]), None)
-    state = load_state(learner, data, record["seed"], path)
+    try:
+        learner, data, state = load_trained(run, "iql", "IQL's: it has no advantage weights")
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
     n = len(data["observation"])
     picked = np.random.default_rng(seed).choice(n, min(rows, n), replace=False)
     batch = {key: jnp.asarray(value[picked]) for key, value in data.items()}

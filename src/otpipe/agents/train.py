@@ -318,6 +318,27 @@ def load_policy(run: str | Path) -> NumpyPolicy:
     return load_actor(_policy_path(run))
 
 
+def load_trained(run: str | Path, algo: str, what: str) -> tuple[Learner, dict[str, np.ndarray], Any]:
+    """A run folder's learner, its prepared training data (the dataset's, and the demos'
+    where its record names them) and its train state at its last checkpoint: for looking
+    inside a trained `algo` run (`benchmarks.iql_weights`, `benchmarks.demodice_weights`).
+    Another learner's run, or one without a checkpoint, is a ValueError naming the run
+    (`what`: how the error names the expected learner)."""
+    from otpipe.agents.loop import latest_checkpoint, load_state
+
+    run = Path(run)
+    record = json.loads((run / RUN_FILE).read_text())
+    if record.get("algo") != algo:
+        raise ValueError(f"{run}: an {record.get('algo')!r} run, not {what}")
+    path = latest_checkpoint(run / "checkpoints")
+    if path is None:
+        raise ValueError(f"{run}: no checkpoint in {run / 'checkpoints'}")
+    learner = make_learner(algo, record["steps"], record["config"])
+    experts = record.get("experts")
+    data = learner.prepare_data(read_dataset(record["dataset"]["path"]), experts and read_dataset(experts["path"]))
+    return learner, data, load_state(learner, data, record["seed"], path)
+
+
 def evaluate_run(run: str | Path, episodes: int | None = None, seed: int = 0, sampled: bool = False) -> EvalResult:
     """Roll the run's policy out in the env its dataset came from, on `episodes` episodes
     (default: its family's, 10 locomotion, 100 AntMaze).
