@@ -47,7 +47,10 @@ def test_the_command_line_says_so_in_one_line_and_exits_2(server, tmp_path):
     server.files[NAME] = hdf5_bytes(tmp_path, "nan")
     runner = CliRunner()
     bad = runner.invoke(app, ["data", "import", "d4rl", url, "--out", str(tmp_path / "out")])
-    assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1
+    lines = bad.output.strip().splitlines()
+    # off a terminal the download's progress comes as lines; the error is one line after them
+    assert bad.exit_code == 2 and lines[-1].startswith("error: ")
+    assert all(line.startswith("downloading: ") for line in lines[:-1]), lines
     assert cache_name(url) in bad.output and "NaN" in bad.output
     server.files[NAME] = hdf5_bytes(tmp_path, None)
     ok = runner.invoke(app, ["data", "import", "d4rl", url, "--out", str(tmp_path / "out")])
