@@ -450,7 +450,8 @@ def panel_methods(cells: Sequence[Mapping], published: Published, tables: Sequen
         [
             name
             for name in methods
-            if name in cell["methods"] or _published_for(published, tables, cell["published_as"], method_id(name))
+            if name in cell["methods"]
+            or _published_for(published, tables, cell["published_as"], method_id(name)) is not None
         ]
         for cell in cells
     ]

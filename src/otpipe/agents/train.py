@@ -35,7 +35,16 @@ import numpy as np
 
 from otpipe import checkpoint
 from otpipe.agents.learner import Learner
-from otpipe.agents.loop import StackRun, checkpoints, default_fused, seed_groups, split_unless, train_stack
+from otpipe.agents.loop import (
+    StackRun,
+    checkpoints,
+    default_fused,
+    latest_checkpoint,
+    load_state,
+    seed_groups,
+    split_unless,
+    train_stack,
+)
 
 # check_labeller and training_data live in the registry; the flows import them from here.
 from otpipe.agents.registry import LEARNERS, check_labeller, make_learner, training_data  # noqa: F401
@@ -324,8 +333,6 @@ def load_trained(run: str | Path, algo: str, what: str) -> tuple[Learner, dict[s
     inside a trained `algo` run (`benchmarks.iql_weights`, `benchmarks.demodice_weights`).
     Another learner's run, or one without a checkpoint, is a ValueError naming the run
     (`what`: how the error names the expected learner)."""
-    from otpipe.agents.loop import latest_checkpoint, load_state
-
     run = Path(run)
     record = json.loads((run / RUN_FILE).read_text())
     if record.get("algo") != algo:
