@@ -98,7 +98,7 @@ class LineProgress:
 
     def __init__(self, description: str, unit: str):
         self.description, self.unit = description, unit
-        self.tasks: list[list] = []  # [ProgressLog, done] per task
+        self.tasks: list[ProgressLog] = []
 
     def __enter__(self) -> "LineProgress":
         return self
@@ -108,22 +108,20 @@ class LineProgress:
 
     def add_task(self, name: str, total: Optional[int] = None) -> int:
         print_line = lambda line: console.print(line, highlight=False, markup=False)  # noqa: E731
-        log = ProgressLog(self.description, total, self.unit, log=print_line)
-        self.tasks.append([log, 0])
+        self.tasks.append(ProgressLog(self.description, total, self.unit, log=print_line))
         return len(self.tasks) - 1
 
     def update(self, task: int, completed: Optional[int] = None, total: Optional[int] = None, note: str = "") -> None:
-        log, done = self.tasks[task]
+        log = self.tasks[task]
         if total is not None:
             log.total = total
-        self.tasks[task][1] = done = done if completed is None else completed
-        log.update(done, note)
+        log.update(log.done if completed is None else completed, note)
 
     def advance(self, task: int, n: int) -> None:
-        self.update(task, completed=self.tasks[task][1] + n)
+        self.update(task, completed=self.tasks[task].done + n)
 
 
-def step_progress(description: str, total: int, unit: str = "steps") -> Progress | LineProgress:
+def step_progress(description: str, unit: str) -> Progress | LineProgress:
     if not console.is_terminal:
         return LineProgress(description, unit)
     return Progress(
@@ -158,7 +156,7 @@ def data_make(
 
     with user_errors():
         total = transitions or default_transitions(name)
-        with step_progress(f"making {name}", total, "transitions") as progress:
+        with step_progress(f"making {name}", "transitions") as progress:
             task = progress.add_task(name, total=total)
             dataset = make_dataset(
                 name,
@@ -342,7 +340,7 @@ def label_cmd(
     with user_errors():
         family, settings, _ = dataset_family(dataset)
         params = family_params(family, method, settings.labeller_params(method), parse_assignments(param, "--param"))
-        with step_progress(f"labelling with {method}", 0, "shards") as progress:
+        with step_progress(f"labelling with {method}", "shards") as progress:
             bar = progress.add_task(method, total=None)
             labelled = label_dataset(
                 dataset,
@@ -396,7 +394,7 @@ def train_cmd(
         own = settings.learner_params((meta.labeller or {}).get("method", "none"), algo)
         params = family_params(family, algo, own, parse_assignments(param, "--param"))
         config = learner_config(algo, params, steps)  # typed: a bad value fails here, before any training
-        with step_progress(f"training {algo}", steps, "updates") as progress:
+        with step_progress(f"training {algo}", "updates") as progress:
             task = progress.add_task(algo, total=steps)
             summary = train(
                 dataset,

@@ -36,12 +36,14 @@ class ProgressLog:
     ):
         self.what, self.total, self.unit, self.every_s = what, total, unit, every_s
         self.log = log
+        self.done = 0  # the last count reported
         self.last_line = -float("inf")
         # (time, done) of the last `window` lines; a resumed run starts part-way, so its
         # rate counts from its own first report
         self.lines: deque[tuple[float, int]] = deque(maxlen=window)
 
     def update(self, done: int, note: str = "") -> None:
+        self.done = done
         now = time.monotonic()
         finished = bool(self.total) and done >= self.total
         if now - self.last_line < self.every_s and not finished:
