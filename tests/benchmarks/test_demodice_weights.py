@@ -22,12 +22,24 @@ def test_the_demos_share_of_the_weight_is_printed_and_another_learners_run_refus
     assert result.exit_code == 0, result.output
     demodice_weights.main([str(run)])
     out = capsys.readouterr().out.splitlines()
-    assert out[0].endswith("DemoDICE weights over the union's 80 rows (16 of them the demos', 20.00%)")
-    assert re.fullmatch(r"  effective sample 0\.\d{4} of the union, the heaviest 1% of rows carry \d+\.\d\d%", out[1])
+    assert out[0].endswith(
+        "DemoDICE weights over the union's 80 rows (16 of them the demos', 20.00%; 0 of the data's copy them)"
+    )
+    share = (
+        r"effective sample 0\.\d{4} of the union, the heaviest 1% of rows carry \d+\.\d\d%; the demos' rows ([\d.]+)%"
+    )
+    fitted, union = (
+        re.match(rf"  {how}: {share} \(([\d.]+) times their share\), with their copies ([\d.]+)%", line)
+        for how, line in (("as the actor fits them, per batch", out[1]), ("one weight over the union", out[2]))
+    )
     # the fixture's expert acts unlike the data at the same states: DemoDICE weighs its rows up
-    times = float(re.search(r"the demos' rows carry .* of the weight, ([\d.]+) times their share", out[2]).group(1))
-    assert times > 1.5
-    assert out[3].startswith("  discriminator logits (means): demos ")
+    assert float(union.group(2)) > 1.5
+    # normalised per batch of 32 the demos' rows still count for more than their share, and no
+    # more than over the union (no row outweighs the rest of its batches more than of the union)
+    assert 20.0 < float(fitted.group(1)) <= float(union.group(1)) + 1e-9
+    assert fitted.group(1) == fitted.group(3)  # no copies: the demos are not the data's episodes
+    assert re.fullmatch(r"  a batch of 32: median effective sample 0\.\d{3} of it", out[3])
+    assert out[4].startswith("  discriminator logits (means): demos ")
     (tmp_path / "iql").mkdir()
     (tmp_path / "iql" / "run.json").write_text(json.dumps({"algo": "iql"}))
     with pytest.raises(SystemExit, match="'iql' run, not DemoDICE's"):

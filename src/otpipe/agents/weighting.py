@@ -2,7 +2,9 @@
 
 IQL's actor and DemoDICE's both fit the data's actions weighted by an exponential of an
 advantage; `spread` measures weights of either (`benchmarks.iql_weights`,
-`benchmarks.demodice_weights`).
+`benchmarks.demodice_weights`). DemoDICE divides its weights by their batch's mean, so a
+row's pull on the fit is not its weight over the whole data's: `batch_normalised` gives
+the share each row has of the fit over many batches.
 """
 
 from __future__ import annotations
@@ -20,3 +22,24 @@ def spread(weights: np.ndarray, top: float = 0.05) -> dict[str, float]:
         "effective_fraction": float(w.sum() ** 2 / (w**2).sum() / w.size),
         "top_share": float(heaviest.sum() / w.sum()),
     }
+
+
+def batch_normalised(weights: np.ndarray, batch_size: int, batches: int = 2000, seed: int = 0) -> dict:
+    """What a fit that divides each batch's weights by their sum learns from, batches drawn
+    uniformly with replacement: every row's expected share of the fit,
+    `p_i ~ w_i E[1 / (w_i + S)]` with `S` the sum of `batch_size - 1` other draws (a row
+    that outweighs the rest carries its own batches, not the whole fit), and the median
+    over batches of a batch's effective sample as a fraction of the batch.
+
+    `E` is estimated from `batches` sampled batches (seeded), evaluated on a log grid of
+    the weights' range and interpolated (it is smooth and decreasing in `w_i`)."""
+    w = np.asarray(weights, np.float64)
+    if w.size == 0 or not np.all(w > 0):
+        raise ValueError("batch_normalised: weights must be positive, and at least one")
+    drawn = w[np.random.default_rng(seed).integers(0, w.size, (batches, batch_size))]
+    others = drawn[:, 1:].sum(1)
+    grid = np.geomspace(w.min(), w.max(), 257)
+    expected = (1.0 / (grid[:, None] + others[None, :])).mean(1)
+    shares = w * np.interp(np.log(w), np.log(grid), expected)
+    batch_ess = drawn.sum(1) ** 2 / (drawn**2).sum(1) / batch_size
+    return {"shares": shares / shares.sum(), "batch_effective_fraction": float(np.median(batch_ess))}
