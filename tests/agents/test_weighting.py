@@ -40,6 +40,9 @@ def test_shares_match_the_fit_of_simulated_batches():
     assert shares[heavy].sum() < (w[heavy] / w.sum()).sum() * 0.8
 
 
-def test_weights_that_are_not_positive_are_refused():
-    with pytest.raises(ValueError, match="positive"):
-        weighting.batch_normalised(np.array([1.0, 0.0]), batch_size=2)
+def test_rows_whose_weight_underflowed_to_zero_get_no_share_and_no_weights_are_refused():
+    out = weighting.batch_normalised(np.array([1.0, 0.0, 1.0, 0.0]), batch_size=2)
+    np.testing.assert_allclose(out["shares"], [0.5, 0.0, 0.5, 0.0])
+    for bad in (np.zeros(3), np.array([1.0, np.nan]), np.array([1.0, -1.0])):
+        with pytest.raises(ValueError, match="non-negative, and one of them positive"):
+            weighting.batch_normalised(bad, batch_size=2)

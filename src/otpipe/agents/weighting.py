@@ -34,12 +34,15 @@ def batch_normalised(weights: np.ndarray, batch_size: int, batches: int = 2000, 
     `E` is estimated from `batches` sampled batches (seeded), evaluated on a log grid of
     the weights' range and interpolated (it is smooth and decreasing in `w_i`)."""
     w = np.asarray(weights, np.float64)
-    if w.size == 0 or not np.all(w > 0):
-        raise ValueError("batch_normalised: weights must be positive, and at least one")
+    positive = w > 0  # exp(A - max A) underflows to 0 far below the max: those rows weigh nothing
+    if not (np.all(np.isfinite(w)) and np.all(w >= 0) and positive.any()):
+        raise ValueError("batch_normalised: weights must be finite and non-negative, and one of them positive")
     drawn = w[np.random.default_rng(seed).integers(0, w.size, (batches, batch_size))]
     others = drawn[:, 1:].sum(1)
-    grid = np.geomspace(w.min(), w.max(), 257)
+    grid = np.geomspace(w[positive].min(), w.max(), 257)
     expected = (1.0 / (grid[:, None] + others[None, :])).mean(1)
-    shares = w * np.interp(np.log(w), np.log(grid), expected)
-    batch_ess = drawn.sum(1) ** 2 / (drawn**2).sum(1) / batch_size
+    shares = np.zeros_like(w)
+    shares[positive] = w[positive] * np.interp(np.log(w[positive]), np.log(grid), expected)
+    sums = drawn.sum(1)
+    batch_ess = sums[sums > 0] ** 2 / (drawn[sums > 0] ** 2).sum(1) / batch_size  # a batch of zeros fits nothing
     return {"shares": shares / shares.sum(), "batch_effective_fraction": float(np.median(batch_ess))}
