@@ -16,20 +16,30 @@ DemoDICE that puts most of it there is cloning the demos); the same figures for 
 weight over the whole union, without the batches (a handful of outlying rows can carry
 most of that and still only their own few batches); and the discriminator's mean logits.
 
+`--resample OUT` (one RUN) also writes the union as the actor fits it: `--rows` rows drawn
+with replacement in proportion to their shares of the fit (seeded), each a one-step
+episode with its true reward (where the data and the demos have them), so that BC on all
+of OUT (`otpipe train OUT --algo bc10 --param top_fraction=1`) is a fixed-weight stand-in
+for DemoDICE's actor; `--without-demos` draws none of the demos' rows nor their copies in
+the data, to see what the fit's lean towards them costs.
+
 Not part of `make bench` (one measurement of one run, no speed ratio).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
 from otpipe.agents import demodice, weighting
+from otpipe.agents.bc import true_reward_column
 from otpipe.agents.configs import DemoDICEConfig
-from otpipe.agents.train import load_trained
+from otpipe.agents.train import RUN_FILE, load_trained
+from otpipe.data.schema import DatasetMeta, make_table, read_dataset, write_dataset
 
 CHUNK = 50_000  # rows a forward pass, to bound memory on a 1M-row union
 
@@ -67,12 +77,22 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+", metavar="RUN")
     parser.add_argument("--top", type=float, default=0.01, help="the heaviest fraction of rows whose share is printed")
+    parser.add_argument("--resample", type=Path, metavar="OUT", help="write the union drawn by the fit's shares")
+    parser.add_argument("--without-demos", action="store_true", help="draw none of the demos' rows nor their copies")
+    parser.add_argument("--rows", type=int, help="rows to draw (default: the union's)")
+    parser.add_argument("--seed", type=int, default=0, help="of the draw")
     args = parser.parse_args(argv)
+    if args.resample and len(args.runs) != 1:
+        parser.error("--resample takes one RUN")
     for run in args.runs:
-        report(run, args.top)
+        fit = report(run, args.top)
+    if args.resample:
+        out = resample(args.runs[0], fit, args.resample, args.rows, args.without_demos, args.seed)
+        print(f"wrote {out.meta.transitions:,} rows drawn by the fit's shares to {out.path}")
 
 
-def report(run: Path, top: float) -> None:
+def report(run: Path, top: float) -> dict:
+    """Print the run's figures; return each union row's share of the fit and which rows are the demos'."""
     data_adv, demo_adv, copies, config, logits = union_advantages(run)
     adv = np.concatenate([data_adv, demo_adv]) / (1.0 + config.alpha)
     w = np.exp(adv - adv.max())
@@ -94,6 +114,40 @@ def report(run: Path, top: float) -> None:
         )
     print(f"  a batch of {config.batch_size}: median effective sample {fit['batch_effective_fraction']:.3f} of it")
     print(f"  discriminator logits (means): demos {logits['demos']:.2f}, data {logits['data']:.2f}")
+    return {"shares": fit["shares"], "demo_rows": demo_rows}
+
+
+def resample(run: Path, fit: dict, out: Path, rows: int | None, without_demos: bool, seed: int):
+    """The run's union (its dataset's rows, then its demos') drawn by `fit`'s shares into a
+    dataset of one-step episodes at `out`, written atomically."""
+    record = json.loads((run / RUN_FILE).read_text())
+    dataset, experts = (read_dataset(record[k]["path"]) for k in ("dataset", "experts"))
+    p = np.where(fit["demo_rows"], 0.0, fit["shares"]) if without_demos else fit["shares"]
+    drawn = np.random.default_rng(seed).choice(p.size, size=rows or p.size, p=p / p.sum())
+    columns = ("observation", "action", "next_observation", "terminal")
+    union = {k: np.concatenate([dataset.column(k), experts.column(k)]) for k in columns}
+    try:  # the true rewards where both have them (BC on all of OUT ranks its one-step episodes by them)
+        union["reward"] = np.concatenate([d.column(true_reward_column(d)) for d in (dataset, experts)])
+    except ValueError:
+        union["reward"] = None
+    n = drawn.size
+    table = make_table(
+        episode_id=np.arange(n),
+        step=np.zeros(n),
+        timeout=~union["terminal"][drawn],
+        **{k: None if v is None else v[drawn] for k, v in union.items()},
+    )
+    name = f"{dataset.meta.name}-demodice-fit{'-without-demos' if without_demos else ''}"
+    meta = DatasetMeta(
+        name,
+        dataset.meta.env_id,
+        dataset.meta.obs_dim,
+        dataset.meta.act_dim,
+        ref_min_score=dataset.meta.ref_min_score,
+        ref_max_score=dataset.meta.ref_max_score,
+        source={"demodice_fit_of": str(run), "without_demos": without_demos, "seed": seed},
+    )
+    return write_dataset(out, table, meta, episodes_per_shard=50_000)
 
 
 if __name__ == "__main__":

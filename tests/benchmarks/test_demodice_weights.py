@@ -3,11 +3,13 @@
 import json
 import re
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from benchmarks import demodice_weights
 from otpipe.cli import app
+from otpipe.data.schema import read_dataset
 from tests.agents.test_demodice import datasets  # noqa: F401 (the fixture)
 
 TINY = ["--param", "hidden=[32, 32]", "--param", "batch_size=32"]
@@ -40,6 +42,15 @@ def test_the_demos_share_of_the_weight_is_printed_and_another_learners_run_refus
     assert fitted.group(1) == fitted.group(3)  # no copies: the demos are not the data's episodes
     assert re.fullmatch(r"  a batch of 32: median effective sample 0\.\d{3} of it", out[3])
     assert out[4].startswith("  discriminator logits (means): demos ")
+    demodice_weights.main([str(run), "--resample", str(tmp_path / "fit"), "--without-demos", "--rows", "200"])
+    fit = read_dataset(tmp_path / "fit")
+    assert (fit.meta.episodes, fit.meta.transitions, fit.meta.env_id) == (200, 200, "Hopper-v5")
+    assert fit.meta.source["without_demos"] and not fit.labelled  # the fixture has no rewards to carry
+    demo_pairs = {np.r_[o, a].tobytes() for o, a in zip(experts.column("observation"), experts.column("action"))}
+    drawn = [np.r_[o, a].tobytes() for o, a in zip(fit.column("observation"), fit.column("action"))]
+    assert not demo_pairs & set(drawn) and len(set(drawn)) > 20  # the data's rows only, many of them
+    with pytest.raises(SystemExit):
+        demodice_weights.main([str(run), str(run), "--resample", str(tmp_path / "two")])
     (tmp_path / "iql").mkdir()
     (tmp_path / "iql" / "run.json").write_text(json.dumps({"algo": "iql"}))
     with pytest.raises(SystemExit, match="'iql' run, not DemoDICE's"):
