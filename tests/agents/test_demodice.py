@@ -61,7 +61,7 @@ def test_prepare_data_and_the_union_sampler(datasets):
 
     learner = DemoDICEConfig(**{**TINY, "batch_size": 4000}).create()
     batch = learner.sample(jax.random.PRNGKey(0), {k: jnp.asarray(v) for k, v in data.items()})
-    assert {k: v.shape[0] for k, v in batch.items()} == {k: 4000 for k in data}
+    assert {k: v.shape[0] for k, v in batch.items()} == {k: 4000 for k in [*data, "from_expert"]}
     # Union rows are whole transitions of one dataset or the other, in proportion 64 : 16.
     expert_rows = {tuple(r) for r in np.concatenate([data["expert_observation"], data["expert_action"]], 1)}
     unlabeled_rows = {tuple(r) for r in np.concatenate([data["observation"], data["action"]], 1)}
@@ -69,6 +69,7 @@ def test_prepare_data_and_the_union_sampler(datasets):
     from_expert = np.array([r in expert_rows for r in union])
     assert all(r in expert_rows or r in unlabeled_rows for r in union)
     assert 0.15 < from_expert.mean() < 0.25
+    np.testing.assert_array_equal(batch["from_expert"], from_expert)  # the flag the update's trace reads
     assert {tuple(r) for r in np.concatenate([batch["expert_observation"], batch["expert_action"]], 1)} <= expert_rows
     assert {tuple(r) for r in np.asarray(batch["init_observation"])} <= {tuple(r) for r in data["init_observation"]}
 
@@ -99,6 +100,9 @@ def test_losses_fall_and_expert_pairs_get_the_weight(datasets):
     )
     a_unlabeled = advantages(state, cfg, data["observation"], data["action"], data["next_observation"])
     assert a_expert.mean() > a_unlabeled.mean() + 1.0
+    # the history traces the batches' weights: the expert's fifth of the rows gains on its share
+    assert last["expert_weight_share"] > max(0.3, first["expert_weight_share"])
+    assert 0.0 < last["weight_effective_fraction"] < first["weight_effective_fraction"] <= 1.0
     # the library's A (what benchmarks.demodice_weights reads) is this formula
     expert_rows = (data["expert_observation"], data["expert_action"], data["expert_next_observation"])
     np.testing.assert_allclose(demodice.advantages(state, *expert_rows, cfg), a_expert, rtol=1e-5, atol=1e-5)

@@ -185,7 +185,12 @@ def update(state: DemoDICEState, batch: dict, cfg: DemoDICEConfig) -> tuple[Demo
         "union_logit": d_union.mean(),
         "adv": adv.mean(),
         "max_weight": weight.max(),
+        # How the actor's weights move during training: the batch's effective sample (a
+        # fraction of it) and the share of its weight on the demos' rows.
+        "weight_effective_fraction": weight.mean() ** 2 / (weight**2).mean(),
     }
+    if "from_expert" in batch:
+        info["expert_weight_share"] = (weight * batch["from_expert"]).sum() / weight.sum()
     return new, info
 
 
@@ -219,6 +224,7 @@ def union_batch(key, data, cfg: DemoDICEConfig) -> dict:
     from_expert = (idx >= n_unlabeled)[:, None]
     u, e = jnp.minimum(idx, n_unlabeled - 1), jnp.clip(idx - n_unlabeled, 0, n_expert - 1)
     batch = {k: jnp.where(from_expert, data[f"expert_{k}"][e], data[k][u]) for k in SAMPLED}
+    batch["from_expert"] = from_expert[:, 0].astype(jnp.float32)  # for the history's trace of the weights
     e = jax.random.randint(k_expert, (size,), 0, n_expert)
     batch.update({f"expert_{k}": data[f"expert_{k}"][e] for k in SAMPLED})
     batch["init_observation"] = data["init_observation"][
