@@ -123,6 +123,8 @@ def resample(run: Path, fit: dict, out: Path, rows: int | None, without_demos: b
     record = json.loads((run / RUN_FILE).read_text())
     dataset, experts = (read_dataset(record[k]["path"]) for k in ("dataset", "experts"))
     p = np.where(fit["demo_rows"], 0.0, fit["shares"]) if without_demos else fit["shares"]
+    if not p.sum() > 0:
+        raise SystemExit(f"{run}: every row of its union is a demo's or a copy of one; nothing to draw without them")
     drawn = np.random.default_rng(seed).choice(p.size, size=rows or p.size, p=p / p.sum())
     columns = ("observation", "action", "next_observation", "terminal")
     union = {k: np.concatenate([dataset.column(k), experts.column(k)]) for k in columns}

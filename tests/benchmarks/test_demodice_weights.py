@@ -51,6 +51,10 @@ def test_the_demos_share_of_the_weight_is_printed_and_another_learners_run_refus
     assert not demo_pairs & set(drawn) and len(set(drawn)) > 20  # the data's rows only, many of them
     with pytest.raises(SystemExit):
         demodice_weights.main([str(run), str(run), "--resample", str(tmp_path / "two")])
+    all_demos = {"shares": np.full(3, 1 / 3), "demo_rows": np.ones(3, bool)}
+    with pytest.raises(SystemExit, match="nothing to draw without them"):
+        demodice_weights.resample(run, all_demos, tmp_path / "none", None, True, 0)
+    assert not (tmp_path / "none").exists()
     (tmp_path / "iql").mkdir()
     (tmp_path / "iql" / "run.json").write_text(json.dumps({"algo": "iql"}))
     with pytest.raises(SystemExit, match="'iql' run, not DemoDICE's"):
