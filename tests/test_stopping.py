@@ -63,10 +63,12 @@ def test_ctrl_c_stops_a_training_in_a_thread_at_a_checkpoint_the_same_call_resum
         # run Python's handler until the training ends.
         with pytest.raises(KeyboardInterrupt):  # the main thread is interrupted as before,
             signal.pthread_kill(trainer[0], signal.SIGINT)
-            future.result(timeout=120)  # once the training has stopped
+            future.result(timeout=120)
         assert stopping.requested()
+        # and the training stops at its next chunk, once its checkpoints are saved: the
+        # interrupt can reach the main thread before that (seen under load), so wait for it
         with pytest.raises(stopping.Stopped, match=r"iql seeds 0,5 at step [\d,]+ of 1,000,000,000; checkpoints saved"):
-            future.result(timeout=0)
+            future.result(timeout=120)
     # Both seeds saved at the step the training reached (no periodic checkpoint was due).
     stopped = {seed: [step for step, _ in loop.checkpoints(d)] for seed, d in dirs.items()}
     ((at,),) = set(map(tuple, stopped.values()))
