@@ -62,14 +62,14 @@ def union_advantages(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, Dem
         return np.concatenate(adv), float(np.concatenate(logit).mean())
 
     (data_adv, data_logit), (demo_adv, demo_logit) = advantages(""), advantages("expert_")
-    copies = copies_of(data, "expert_")
+    copies = copies_of(data)
     return data_adv, demo_adv, copies, learner.config, {"data": data_logit, "demos": demo_logit}
 
 
-def copies_of(data: dict, prefix: str) -> np.ndarray:
+def copies_of(data: dict) -> np.ndarray:
     """Whether each dataset row's (s, a) is one of the demos' (top-K demos are the data's own episodes)."""
     pair = lambda p: np.ascontiguousarray(np.concatenate([data[p + "observation"], data[p + "action"]], 1))
-    demos = {row.tobytes() for row in pair(prefix)}
+    demos = {row.tobytes() for row in pair("expert_")}
     return np.fromiter((row.tobytes() in demos for row in pair("")), bool, len(data["observation"]))
 
 
