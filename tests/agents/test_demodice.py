@@ -51,6 +51,29 @@ def test_defaults_are_the_papers():
     assert (cfg.actor_lr, cfg.nu_lr, cfg.disc_lr, cfg.batch_size, cfg.hidden) == (3e-4, 3e-4, 3e-4, 512, (256, 256))
 
 
+def test_the_authors_networks_he_normal_kernels_and_no_output_bias_on_d_and_nu(datasets):
+    unlabeled, experts = datasets
+    cfg = DemoDICEConfig(**TINY, kernel_init="he_normal", output_bias=False)
+    data = demodice.prepare_data(unlabeled, experts, cfg)
+    state = demodice.init(jax.random.PRNGKey(0), data, cfg)
+    default = demodice.init(jax.random.PRNGKey(0), data, DemoDICEConfig(**TINY))
+    for net in ("nu", "disc"):
+        out = getattr(state, net)["MLP_0"]["Dense_2"]
+        assert set(out) == {"kernel"}, net  # the output layer is linear without a bias
+        assert set(getattr(default, net)["MLP_0"]["Dense_2"]) == {"kernel", "bias"}
+    # He's variance 2 / fan_in on every layer (orthogonal rows have norm sqrt(2) instead,
+    # and the actor's orthogonal head is scaled to 1e-2)
+    wide = demodice.init(jax.random.PRNGKey(0), data, DemoDICEConfig(hidden=(512, 512), kernel_init="he_normal"))
+    hidden = np.asarray(wide.disc["MLP_0"]["Dense_1"]["kernel"])
+    assert hidden.var() == pytest.approx(2 / 512, rel=0.05)
+    head = np.asarray(wide.actor["MLP_0"]["Dense_2"]["kernel"])
+    assert head.var() == pytest.approx(2 / 512, rel=0.05)
+    # the actor's parameters keep their layout: the evaluation code reads the policy as before
+    assert jax.tree.structure(state.actor) == jax.tree.structure(default.actor)
+    with pytest.raises(ValueError, match="kernel_init='glorot'"):
+        DemoDICEConfig(kernel_init="glorot")
+
+
 def test_prepare_data_and_the_union_sampler(datasets):
     unlabeled, experts = datasets
     data = demodice.prepare_data(unlabeled, experts)

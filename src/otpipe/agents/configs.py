@@ -16,7 +16,7 @@ one at a time; where not, at most one seed a core: `loop.seed_groups`).
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar, Literal, get_args
 
 from otpipe.nn.transitions import check_reward_scaling
 
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from otpipe.agents.learner import Learner
 
 RewardScaling = Literal["locomotion", "antmaze", "none"]  # see `otpipe.nn.transitions`
+KernelInit = Literal["orthogonal", "he_normal"]  # see `otpipe.nn.networks.kernel_initializer`
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,11 +192,19 @@ class DemoDICEConfig(LearnerConfig):
     batch_size: int = 512  # of union and of expert transitions each
     normalise_obs: bool = True
     obs_std_eps: float = 1e-3
+    # The networks' start and output layer. otpipe's: orthogonal kernels and a bias on
+    # D's and nu's outputs. The authors' code: `kernel_init="he_normal"` on every layer
+    # of all three networks and `output_bias=False` on D and nu.
+    kernel_init: KernelInit = "orthogonal"
+    output_bias: bool = True
 
     positive: ClassVar = ("batch_size", "actor_lr", "nu_lr", "disc_lr", "obs_std_eps")
 
     def __post_init__(self):
         super().__post_init__()
+        if self.kernel_init not in get_args(KernelInit):
+            choices = ", ".join(get_args(KernelInit))
+            raise ValueError(f"DemoDICEConfig.kernel_init={self.kernel_init!r} must be one of {choices}")
         if self.alpha <= -1:
             raise ValueError(f"DemoDICEConfig.alpha={self.alpha} must be > -1 (it divides by 1 + alpha)")
 

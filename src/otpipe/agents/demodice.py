@@ -57,7 +57,9 @@ class DemoDICEState:
 
 def networks(act_dim: int, cfg: DemoDICEConfig):
     """(actor, nu(s), D(s, a)); the critic network serves as nu without an action."""
-    return GaussianPolicy(act_dim, cfg.hidden, state_dependent_std=True), Critic(cfg.hidden), Critic(cfg.hidden)
+    actor = GaussianPolicy(act_dim, cfg.hidden, state_dependent_std=True, kernel_init=cfg.kernel_init)
+    nu, disc = (Critic(cfg.hidden, kernel_init=cfg.kernel_init, out_bias=cfg.output_bias) for _ in range(2))
+    return actor, nu, disc
 
 
 def optimizers(cfg: DemoDICEConfig):

@@ -20,30 +20,46 @@ def default_init(scale: float = jnp.sqrt(2.0)):
     return nn.initializers.orthogonal(scale)
 
 
+def kernel_initializer(kind: str, scale: float = jnp.sqrt(2.0)):
+    """`orthogonal` (otpipe's, scaled by `scale`) or `he_normal` (Keras's truncated
+    normal with variance 2 / fan_in, as DemoDICE's authors' code uses on every layer;
+    `scale` does not apply to it)."""
+    if kind == "orthogonal":
+        return default_init(scale)
+    if kind == "he_normal":
+        return nn.initializers.he_normal()
+    raise ValueError(f"unknown kernel initialiser {kind!r}: orthogonal or he_normal")
+
+
 class MLP(nn.Module):
     hidden: Sequence[int]
     out_dim: int
     out_scale: float = 1.0
     dropout: float | None = None
+    kernel_init: str = "orthogonal"
+    out_bias: bool = True  # False: the last layer is linear without a bias
 
     @nn.compact
     def __call__(self, x, training: bool = False):
         for width in self.hidden:
-            x = nn.relu(nn.Dense(width, kernel_init=default_init())(x))
+            x = nn.relu(nn.Dense(width, kernel_init=kernel_initializer(self.kernel_init))(x))
             if self.dropout:
                 x = nn.Dropout(self.dropout, deterministic=not training)(x)
-        return nn.Dense(self.out_dim, kernel_init=default_init(self.out_scale))(x)
+        out_init = kernel_initializer(self.kernel_init, self.out_scale)
+        return nn.Dense(self.out_dim, kernel_init=out_init, use_bias=self.out_bias)(x)
 
 
 class Critic(nn.Module):
     """Q(s, a), or V(s) when called without an action."""
 
     hidden: Sequence[int] = (256, 256)
+    kernel_init: str = "orthogonal"
+    out_bias: bool = True
 
     @nn.compact
     def __call__(self, obs, action=None):
         x = obs if action is None else jnp.concatenate([obs, action], -1)
-        return MLP(self.hidden, 1)(x)[..., 0]
+        return MLP(self.hidden, 1, kernel_init=self.kernel_init, out_bias=self.out_bias)(x)[..., 0]
 
 
 class TwinCritic(nn.Module):
@@ -76,11 +92,12 @@ class GaussianPolicy(nn.Module):
     hidden: Sequence[int] = (256, 256)
     state_dependent_std: bool = True
     tanh_mean: bool = False
+    kernel_init: str = "orthogonal"  # how training starts; a checkpoint reads the same either way
 
     @nn.compact
     def __call__(self, obs):
         out_dim = 2 * self.act_dim if self.state_dependent_std else self.act_dim
-        out = MLP(self.hidden, out_dim, out_scale=1e-2)(obs)
+        out = MLP(self.hidden, out_dim, out_scale=1e-2, kernel_init=self.kernel_init)(obs)
         if self.state_dependent_std:
             mean, log_std = jnp.split(out, 2, -1)
         else:
