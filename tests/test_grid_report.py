@@ -10,6 +10,7 @@ from otpipe.grid_report import (
     panel_methods,
     plot_curves,
     plot_grid,
+    steadiness_markdown,
     table_markdown,
 )
 from otpipe.published import load_published
@@ -144,6 +145,29 @@ def test_the_convergence_section_says_where_iql_on_true_rewards_reaches_the_beha
     text = grid_markdown(variant, load_published(), ["report-table1"])
     assert "Does iql+true reach" in text and "#### Does iql+true@t1 reach" in text
     assert "iql+true@t1's final score reached it on 1 of 1 datasets" in text
+
+
+def test_the_steadiness_section_gives_the_range_of_the_late_evaluations_of_all_seeds():
+    swinging = ok(
+        20.0, 30.0, curves={"seed0": [[10, 90.0], [20, 4.0], [30, 60.0], [40, -2.4]], "seed1": [[20, 66.0], [40, 30.0]]}
+    )
+    steady = ok(50.0, curves={"seed0": [[10, 5.0], [20, 40.0], [30, 49.0], [40, 51.0]]})
+    text = steadiness_markdown(
+        [
+            cell("walker2d-medium-v2", demodice_none=swinging, iql_true=steady),
+            cell("hopper-medium-v2", iql_true=ok(60.0)),  # no curves: no row
+            cell("hopper-random-v2", iql_true={"scores": [], "error": "boom", "curves": {"seed0": [[10, 1.0]]}}),
+        ]
+    )
+    rows = [
+        [c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines() if line.startswith("| ")
+    ]
+    assert rows[0] == ["dataset", "demodice+none", "iql+true"]
+    # past half of the last evaluated step (40): steps 30 and 40 of seed 0, 40 of seed 1
+    assert rows[1:] == [["walker2d-medium", "-2 to 60 (3)", "49 to 51 (2)"]]
+    assert steadiness_markdown([cell("hopper-medium-v2", iql_true=ok(60.0))]) == ""
+    curved = {"grid": "g", "cells": [cell("walker2d-medium-v2", iql_true=steady)]}
+    assert "How steady are the scores?" in grid_markdown(curved, load_published(), ["report-table1"])
 
 
 def test_each_datasets_panel_shows_the_methods_run_on_it_or_published_for_it():

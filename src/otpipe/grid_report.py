@@ -200,6 +200,49 @@ def convergence_markdown(cells: Sequence[Mapping], learner: str = RATIO[1]) -> s
     return "\n".join(lines) + "\n"
 
 
+def late_range(curves: Mapping[str, Sequence]) -> tuple[float, float, int] | None:
+    """(lowest, highest, count) of every seed's evaluations in the second half of its
+    training (the steps past half of the last evaluated step), or None without curves."""
+    points = [(int(step), float(score)) for seed in curves.values() for step, score in seed]
+    if not points:
+        return None
+    half = max(step for step, _ in points) / 2
+    late = [score for step, score in points if step > half]
+    return min(late), max(late), len(late)
+
+
+def steadiness_markdown(cells: Sequence[Mapping]) -> str:
+    """Per dataset and method, how far the evaluations during training's second half
+    range over all seeds. A final score is one draw from the policies training passes
+    through: where that range is wide (walker2d's DemoDICE swings 4 to 66), the final mean
+    of two seeds says little, and a gap to a published number as wide says nothing."""
+    names = list(dict.fromkeys(name for c in cells for name in c["methods"]))
+    rows = []
+    for cell in cells:
+        ranges = {name: late_range(r.get("curves") or {}) for name, r in cell["methods"].items() if not r.get("error")}
+        if not any(ranges.values()):
+            continue
+        out = [cell["dataset"]]
+        for name in names:
+            span = ranges.get(name)
+            out.append("-" if span is None else f"{round(span[0]):d} to {round(span[1]):d} ({span[2]})")
+        rows.append(out)
+    if not rows:
+        return ""
+    lines = [
+        "#### How steady are the scores? Evaluations in training's second half",
+        "",
+        "Lowest to highest normalized score of every seed's evaluations during the second half of "
+        "its training (how many, all seeds together). A final score is one draw from this range: "
+        "where it is wide, the policy still swings between updates, and so does the cell.",
+        "",
+        "| dataset | " + " | ".join(names) + " |",
+        "|" + "---|" * (len(names) + 1),
+    ]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
 def grid_markdown(results: Mapping, published: Published, tables: Sequence[str]) -> str:
     cells = results["cells"]
     parts = [f"# Benchmark grid `{results['grid']}`", ""]
@@ -230,6 +273,9 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     other = other_methods_markdown(cells, shown, lacking)
     if other:
         parts += [other]
+    steadiness = steadiness_markdown(cells)
+    if steadiness:
+        parts += [steadiness]
     failed = [(c["dataset"], name, r["error"]) for c in cells for name, r in c["methods"].items() if r.get("error")]
     if failed:
         parts += ["#### Failed cells", ""] + [f"- {d} {m}: {e}" for d, m, e in failed] + [""]
