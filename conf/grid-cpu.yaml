@@ -91,6 +91,9 @@ optional_methods:
   # ORIL with the nnPU loss (clamped at 0): the published loss diverged on walker2d-medium-replay
   # (docs/methods.md#oril)
   - {labeller: oril, learner: iql, variant: nnpu, labeller_params: {non_negative: true}}
+  # TD3+BC on OT labels less their mean: labels that are mostly a constant (halfcheetah-
+  # medium-replay's) shrink its lambda until the actor clones the data (docs/methods.md#td3bc)
+  - {labeller: ot, learner: td3bc, variant: centred, learner_params: {centre_rewards: true}}
 tables: [report-table1, report-table4, report-table6, report-table7, report-table2, report-table5, otr-seabo-locomotion]
 # One training at a time: a stack of seeds already spreads over both cores (cores are JAX
 # devices); two IQL stacks at once made about 230 seed-updates/s in all (the grid's

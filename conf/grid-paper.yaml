@@ -62,5 +62,6 @@ optional_methods:
   - {labeller: none, learner: bc10}
   - {labeller: none, learner: bc10, variant: all, learner_params: {top_fraction: 1.0}}  # BC on all of the data
   - {labeller: oril, learner: iql, variant: nnpu, labeller_params: {non_negative: true}}  # docs/methods.md#oril
+  - {labeller: ot, learner: td3bc, variant: centred, learner_params: {centre_rewards: true}}  # docs/methods.md#td3bc
 tables: [report-table1, report-table4, report-table6, report-table7, report-table2, report-table5, otr-seabo-locomotion]
 runner: {kind: local}

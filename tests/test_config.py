@@ -189,6 +189,11 @@ def test_the_shipped_grids_give_their_antmaze_rows_the_familys_settings_and_loco
     # BC on all of the data beside 10% BC: the same learner, keeping every episode
     bc = {m.name: m.learner_config for m in optional["hopper-medium"].resolved() if m.learner == "bc10"}
     assert (bc["bc10+none"].top_fraction, bc["bc10+none@all"].top_fraction) == (0.1, 1.0)
+    # TD3+BC on centred OT labels beside the tables' uncentred ones, on the same labels
+    td3bc = {m.name: m for m in optional["hopper-medium"].resolved() if m.learner == "td3bc"}
+    centred, plain = td3bc["td3bc+ot@centred"], td3bc["td3bc+ot"]
+    assert (plain.learner_config.centre_rewards, centred.learner_config.centre_rewards) == (False, True)
+    assert centred.labeller_config == plain.labeller_config and centred.experts == plain.experts
 
 
 def test_a_grid_part_can_run_some_of_its_rows_methods():

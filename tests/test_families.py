@@ -3,6 +3,9 @@ import json
 import numpy as np
 import pytest
 
+from otpipe.agents.configs import IQLConfig, TD3BCConfig
+from otpipe.agents.iql import prepare_data as iql_data
+from otpipe.agents.td3bc import prepare_data as td3bc_data
 from otpipe.config import PipelineConfig
 from otpipe.data.schema import read_dataset
 from otpipe.families import family_of_dataset, family_of_name
@@ -113,3 +116,16 @@ def test_the_reward_bias_is_added_after_the_scaling(make_dataset):
     scaled = labelled_transitions(dataset, "locomotion", 1.0, reward_bias=-2.0)["reward"]
     np.testing.assert_allclose(scaled, raw * locomotion_reward_scale(dataset) - 2.0, rtol=1e-6)
     np.testing.assert_allclose(labelled_transitions(dataset, "antmaze", 1.0)["reward"], raw - 1.0, rtol=1e-6)
+
+
+def test_centred_rewards_lose_their_mean_after_the_scaling_and_before_the_bias(make_dataset):
+    dataset = read_dataset(make_dataset())
+    raw = dataset.column("reward").astype(np.float64)
+    scaled = raw * locomotion_reward_scale(dataset)
+    centred = labelled_transitions(dataset, "locomotion", 1.0, reward_bias=0.5, centre=True)["reward"]
+    assert abs(scaled.mean()) > 1.0  # else centring would change nothing here
+    np.testing.assert_allclose(centred, scaled - scaled.mean() + 0.5, rtol=1e-5, atol=1e-5)
+    # The learners pass their config's flag through.
+    assert abs(float(td3bc_data(dataset, TD3BCConfig(centre_rewards=True))["reward"].mean())) < 1e-4
+    assert abs(float(td3bc_data(dataset, TD3BCConfig())["reward"].mean()) - raw.mean()) < 1e-4
+    assert abs(float(iql_data(dataset, IQLConfig(centre_rewards=True))["reward"].mean())) < 1e-4

@@ -112,10 +112,12 @@ def test_a_stack_resumes_bit_for_bit_and_reports_every_seed(tmp_path):
     call_s = time.perf_counter() - t0
     assert resumed.resumed_at == 20 and full.resumed_at == 0
     # The training's time counts the stretch before the interruption (step 20's record,
-    # which the checkpoint carries), not this call's alone.
+    # which the checkpoint carries, over a second) and adds this call's (no longer than the
+    # call). Not `elapsed_s > call_s`: a loaded machine can spend over a second of the call
+    # before its clock starts (building and restoring the states).
     elapsed = [r[loop.ELAPSED] for r in resumed.histories[0]]
-    assert elapsed == sorted(elapsed) and elapsed[1] > 1.0
-    assert resumed.elapsed_s > call_s and resumed.elapsed_s >= elapsed[-1]
+    assert elapsed == sorted(elapsed) and elapsed[1] > 1.0 and elapsed[2] > elapsed[1]
+    assert elapsed[1] < resumed.elapsed_s <= elapsed[1] + call_s and resumed.elapsed_s >= elapsed[-1]
     for seed in (0, 5):
         for path, value in named_leaves(full.states[seed]).items():
             np.testing.assert_array_equal(named_leaves(resumed.states[seed])[path], value, err_msg=path)

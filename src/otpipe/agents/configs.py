@@ -90,6 +90,7 @@ class IQLConfig(LearnerConfig):
     # `otpipe.agents.registry.make_learner` sets it to the run's steps.
     max_steps: int = 1_000_000
     reward_scaling: RewardScaling = "locomotion"
+    centre_rewards: bool = False  # the scaled rewards less their mean (before the bias)
     reward_bias: float = 0.0  # added after the scaling (OTR's AntMaze setting: -2 on its labels)
     action_clip: float = 1.0 - 1e-5  # keeps dataset actions inside the tanh-mean policy's reach
 
@@ -119,6 +120,9 @@ class TD3BCConfig(LearnerConfig):
     normalise_obs: bool = True
     obs_std_eps: float = 1e-3
     reward_scaling: RewardScaling = "none"
+    # The rewards less their mean (after the scaling, before the bias): labels that are
+    # mostly a constant shrink lambda = alpha / mean |Q| (docs/methods.md#td3bc)
+    centre_rewards: bool = False
     reward_bias: float = 0.0  # added after the scaling
     action_clip: float = 1.0  # dataset actions clipped to +-action_clip
 

@@ -152,7 +152,9 @@ def prepare_data(dataset, cfg: IQLConfig = IQLConfig()) -> dict[str, np.ndarray]
 
     Observations are not normalised (as in the paper).
     """
-    return labelled_transitions(dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias)
+    return labelled_transitions(
+        dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias, centre=cfg.centre_rewards
+    )
 
 
 def learner(config: IQLConfig) -> Learner:

@@ -140,7 +140,9 @@ def update(state: TD3BCState, batch: dict, cfg: TD3BCConfig) -> tuple[TD3BCState
 def prepare_data(dataset, cfg: TD3BCConfig = TD3BCConfig()) -> dict[str, np.ndarray]:
     """The labelled transitions, rewards scaled as configured, actions clipped; states raw
     (the state standardises each batch)."""
-    return labelled_transitions(dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias)
+    return labelled_transitions(
+        dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias, centre=cfg.centre_rewards
+    )
 
 
 def learner(config: TD3BCConfig) -> Learner:

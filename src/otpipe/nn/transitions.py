@@ -31,11 +31,16 @@ def locomotion_reward_scale(dataset) -> float:
 
 
 def labelled_transitions(
-    dataset, reward_scaling: str, action_clip: float, reward_bias: float = 0.0
+    dataset, reward_scaling: str, action_clip: float, reward_bias: float = 0.0, centre: bool = False
 ) -> dict[str, np.ndarray]:
-    """Rewards scaled, then shifted by `reward_bias`; `mask = 1 - terminal`; actions
-    clipped to +-`action_clip`.  (OTR on AntMaze: its labels scaled as locomotion
-    rewards are, then shifted by -2: docs/methods.md#antmaze-settings.)
+    """Rewards scaled, then (with `centre`) less their mean over the rows, then shifted by
+    `reward_bias`; `mask = 1 - terminal`; actions clipped to +-`action_clip`.  (OTR on
+    AntMaze: its labels scaled as locomotion rewards are, then shifted by -2:
+    docs/methods.md#antmaze-settings.)
+
+    Centring is for labels with a large constant part: TD3+BC's lambda = alpha / mean |Q|
+    shrinks with it, and its actor with it to a copy of the data's actions
+    (docs/methods.md#td3bc).
 
     Timeouts keep `mask = 1`: a time limit is no end of the MDP, so its value bootstraps.
     """
@@ -47,6 +52,8 @@ def labelled_transitions(
         reward = reward * np.float32(locomotion_reward_scale(dataset))
     elif reward_scaling == "antmaze":
         reward = reward - np.float32(1.0)
+    if centre:
+        reward = reward - np.float32(reward.mean(dtype=np.float64))
     reward = reward + np.float32(reward_bias)
     return {
         "observation": dataset.column("observation").astype(np.float32),
