@@ -24,7 +24,7 @@ from otpipe.agents import weighting
 from otpipe.agents.configs import IQLConfig
 from otpipe.agents.learner import Learner
 from otpipe.nn.networks import Critic, GaussianPolicy, TwinCritic, gaussian_log_prob
-from otpipe.nn.transitions import labelled_transitions
+from otpipe.nn.transitions import configured_transitions
 
 
 @flax.struct.dataclass
@@ -152,9 +152,7 @@ def prepare_data(dataset, cfg: IQLConfig = IQLConfig()) -> dict[str, np.ndarray]
 
     Observations are not normalised (as in the paper).
     """
-    return labelled_transitions(
-        dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias, centre=cfg.centre_rewards
-    )
+    return configured_transitions(dataset, cfg)
 
 
 def learner(config: IQLConfig) -> Learner:

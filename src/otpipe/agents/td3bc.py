@@ -33,7 +33,7 @@ from otpipe.agents.configs import TD3BCConfig
 from otpipe.agents.learner import Learner
 from otpipe.nn.networks import DeterministicPolicy, TwinCritic
 from otpipe.nn.normalisation import standardise, standardiser
-from otpipe.nn.transitions import labelled_transitions
+from otpipe.nn.transitions import configured_transitions
 
 
 @flax.struct.dataclass
@@ -140,9 +140,7 @@ def update(state: TD3BCState, batch: dict, cfg: TD3BCConfig) -> tuple[TD3BCState
 def prepare_data(dataset, cfg: TD3BCConfig = TD3BCConfig()) -> dict[str, np.ndarray]:
     """The labelled transitions, rewards scaled as configured, actions clipped; states raw
     (the state standardises each batch)."""
-    return labelled_transitions(
-        dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias, centre=cfg.centre_rewards
-    )
+    return configured_transitions(dataset, cfg)
 
 
 def learner(config: TD3BCConfig) -> Learner:

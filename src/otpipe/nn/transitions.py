@@ -64,6 +64,14 @@ def labelled_transitions(
     }
 
 
+def configured_transitions(dataset, cfg) -> dict[str, np.ndarray]:
+    """`labelled_transitions` with a reward learner's config's settings (IQL's, TD3+BC's):
+    the one place their reward fields are read."""
+    return labelled_transitions(
+        dataset, cfg.reward_scaling, cfg.action_clip, cfg.reward_bias, centre=cfg.centre_rewards
+    )
+
+
 def state_actions(dataset) -> dict[str, np.ndarray]:
     return {key: dataset.column(key).astype(np.float32) for key in ("observation", "action")}
 
