@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# The CPU-budget grid's remaining cells, one part (about an hour or less) at a time, so that
+# a machine that goes away loses at most the part it was running. Each finished part's
+# results.json is copied to $PARTS_DIR/<part>.json; a part whose file is there is skipped, so
+# running the script again resumes the queue. A failed part is logged and the queue goes on.
+#
+#   git worktree add ../grid18 a82e472 && (cd ../grid18 && make install)
+#   GRID_WORKTREE=../grid18 OTPIPE_HOME=/work/grid18-home PARTS_DIR=/work/grid-parts \
+#     bash benchmarks/grid_cpu_parts.sh >> grid-queue.log 2>&1
+#
+# Publishing a part: copy its json to docs/results/report-grid-cpu/part-N.json, then
+# `otpipe grid-report docs/results/report-grid-cpu/part-*.json --out docs/results/report-grid-cpu
+# --config conf/grid-cpu.yaml`.
+set -u
+GRID_WORKTREE=$(cd "${GRID_WORKTREE:?the checkout at the grid's commit}" && pwd)
+export OTPIPE_HOME=${OTPIPE_HOME:?the grid's own home}
+export PREFECT_HOME=$OTPIPE_HOME/prefect
+export PREFECT_SERVER_ANALYTICS_ENABLED=false
+PARTS_DIR=${PARTS_DIR:?where finished parts go}
+mkdir -p "$OTPIPE_HOME" "$PARTS_DIR"
+cd "$GRID_WORKTREE" || exit 1
+
+run_part() {  # name dataset methods
+  local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest
+  [ -e "$out" ] && { echo "$(date -u +%FT%TZ) skip $name (done)"; return; }
+  marker=$(mktemp)
+  echo "$(date -u +%FT%TZ) start $name: $dataset [$methods]"
+  if .venv/bin/otpipe grid conf/grid-cpu.yaml --set "only=[$dataset]" \
+      --set include_optional=true --set "only_methods=[$methods]"; then
+    newest=$(find "$OTPIPE_HOME/reports/report-grid-cpu" -name results.json -newer "$marker" \
+      -printf '%T@ %p\n' | sort -n | tail -1 | cut -d' ' -f2-)
+    if [ -n "$newest" ]; then
+      cp "$newest" "$out.tmp" && mv "$out.tmp" "$out"
+      echo "$(date -u +%FT%TZ) done $name -> $out"
+    else
+      echo "$(date -u +%FT%TZ) FAILED $name: no new results.json"
+    fi
+  else
+    echo "$(date -u +%FT%TZ) FAILED $name (exit $?)"
+  fi
+  rm -f "$marker"
+}
+
+run_part halfcheetah-medium-b halfcheetah-medium \
+  "iql+ot@10demos, iql+ot@10demos-a1b1, iql+oril, td3bc+ot@centred"
+run_part halfcheetah-medium-c halfcheetah-medium "demodice+none"
+for ds in walker2d-medium-expert halfcheetah-medium-expert; do
+  run_part "$ds-a1" "$ds" "iql+true, iql+ot"
+  run_part "$ds-a2" "$ds" "td3bc+true, td3bc+ot"
+  run_part "$ds-b1" "$ds" "iql+ot@10demos, iql+ot@10demos-a1b1"
+  run_part "$ds-b2" "$ds" "iql+oril, td3bc+ot@centred"
+  run_part "$ds-c" "$ds" "demodice+none"
+done
+echo "$(date -u +%FT%TZ) queue finished"
