@@ -12,8 +12,8 @@
 # `otpipe grid-report docs/results/report-grid-cpu/part-*.json --out docs/results/report-grid-cpu
 # --config conf/grid-cpu.yaml`.
 set -u
-GRID_WORKTREE=$(cd "${GRID_WORKTREE:?the checkout at the grid's commit}" && pwd)
-export OTPIPE_HOME=${OTPIPE_HOME:?the grid's own home}
+GRID_WORKTREE=$(cd "${GRID_WORKTREE:?the checkout at the grid commit}" && pwd)
+export OTPIPE_HOME=${OTPIPE_HOME:?a home of its own for the grid}
 export PREFECT_HOME=$OTPIPE_HOME/prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED=false
 PARTS_DIR=${PARTS_DIR:?where finished parts go}
