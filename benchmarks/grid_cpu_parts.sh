@@ -21,12 +21,14 @@ mkdir -p "$OTPIPE_HOME" "$PARTS_DIR"
 cd "$GRID_WORKTREE" || exit 1
 
 run_part() {  # name dataset methods
-  local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest
+  local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest rc
   [ -e "$out" ] && { echo "$(date -u +%FT%TZ) skip $name (done)"; return; }
   marker=$(mktemp)
   echo "$(date -u +%FT%TZ) start $name: $dataset [$methods]"
-  if .venv/bin/otpipe grid conf/grid-cpu.yaml --set "only=[$dataset]" \
-      --set include_optional=true --set "only_methods=[$methods]"; then
+  .venv/bin/otpipe grid conf/grid-cpu.yaml --set "only=[$dataset]" \
+    --set include_optional=true --set "only_methods=[$methods]"
+  rc=$?
+  if [ "$rc" -eq 0 ]; then
     newest=$(find "$OTPIPE_HOME/reports/report-grid-cpu" -name results.json -newer "$marker" \
       -printf '%T@ %p\n' | sort -n | tail -1 | cut -d' ' -f2-)
     if [ -n "$newest" ]; then
@@ -36,14 +38,12 @@ run_part() {  # name dataset methods
       echo "$(date -u +%FT%TZ) FAILED $name: no new results.json"
     fi
   else
-    echo "$(date -u +%FT%TZ) FAILED $name (exit $?)"
+    echo "$(date -u +%FT%TZ) FAILED $name (exit $rc)"
   fi
   rm -f "$marker"
 }
 
-run_part halfcheetah-medium-b halfcheetah-medium \
-  "iql+ot@10demos, iql+ot@10demos-a1b1, iql+oril, td3bc+ot@centred"
-run_part halfcheetah-medium-c halfcheetah-medium "demodice+none"
+# halfcheetah-medium's last cells ran as parts 24 and 25 (published in docs/results/).
 for ds in walker2d-medium-expert halfcheetah-medium-expert; do
   run_part "$ds-a1" "$ds" "iql+true, iql+ot"
   run_part "$ds-a2" "$ds" "td3bc+true, td3bc+ot"
