@@ -2,11 +2,16 @@
 # The CPU-budget grid's remaining cells, one part (about an hour or less) at a time, so that
 # a machine that goes away loses at most the part it was running. Each finished part's
 # results.json is copied to $PARTS_DIR/<part>.json; a part whose file is there is skipped, so
-# running the script again resumes the queue. A failed part is logged and the queue goes on.
+# running the script again resumes the queue. A failed part is logged and the queue goes on;
+# at the end it lists the failed parts and exits non-zero if there were any.
+#
+# bash reads a script while it runs it, so run a copy: editing the checkout's file would
+# change what the running queue does next.
 #
 #   git worktree add ../grid18 a82e472 && (cd ../grid18 && make install)
+#   cp benchmarks/grid_cpu_parts.sh ../grid-queue.sh
 #   GRID_WORKTREE=../grid18 OTPIPE_HOME=/work/grid18-home PARTS_DIR=/work/grid-parts \
-#     bash benchmarks/grid_cpu_parts.sh >> grid-queue.log 2>&1
+#     bash ../grid-queue.sh >> grid-queue.log 2>&1
 #
 # Publishing a part: copy its json to docs/results/report-grid-cpu/part-N.json, then
 # `otpipe grid-report docs/results/report-grid-cpu/part-*.json --out docs/results/report-grid-cpu
@@ -19,6 +24,7 @@ export PREFECT_SERVER_ANALYTICS_ENABLED=false
 PARTS_DIR=${PARTS_DIR:?where finished parts go}
 mkdir -p "$OTPIPE_HOME" "$PARTS_DIR"
 cd "$GRID_WORKTREE" || exit 1
+FAILED=()
 
 run_part() {  # name dataset methods
   local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest rc
@@ -36,9 +42,11 @@ run_part() {  # name dataset methods
       echo "$(date -u +%FT%TZ) done $name -> $out"
     else
       echo "$(date -u +%FT%TZ) FAILED $name: no new results.json"
+      FAILED+=("$name")
     fi
   else
     echo "$(date -u +%FT%TZ) FAILED $name (exit $rc)"
+    FAILED+=("$name")
   fi
   rm -f "$marker"
 }
@@ -51,4 +59,8 @@ for ds in walker2d-medium-expert halfcheetah-medium-expert; do
   run_part "$ds-b2" "$ds" "iql+oril, td3bc+ot@centred"
   run_part "$ds-c" "$ds" "demodice+none"
 done
+if [ ${#FAILED[@]} -gt 0 ]; then
+  echo "$(date -u +%FT%TZ) queue finished; FAILED: ${FAILED[*]} (run the script again to retry them)"
+  exit 1
+fi
 echo "$(date -u +%FT%TZ) queue finished"

@@ -1,0 +1,54 @@
+"""The CPU grid's queue copies each finished part's results out, skips the parts it has,
+goes on past a failed part and ends non-zero naming it.
+
+The grid itself is not under test here (the flow tests run it): a stand-in `otpipe` in the
+worktree's .venv records its arguments, writes a results.json as the grid does, and fails
+for one dataset.
+"""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "grid_cpu_parts.sh"
+
+STAND_IN = """#!/usr/bin/env bash
+echo "$*" >> "$OTPIPE_HOME/calls.log"
+case "$*" in *only=\\[halfcheetah-medium-expert\\]*methods=\\[iql+oril*) exit 3 ;; esac
+run="$OTPIPE_HOME/reports/report-grid-cpu/run-$(date +%s%N)"
+mkdir -p "$run" && printf '{"args": "%s"}' "$*" > "$run/results.json"
+"""
+
+
+def _queue(tmp_path: Path) -> subprocess.CompletedProcess:
+    env = {
+        "PATH": os.environ["PATH"],
+        "GRID_WORKTREE": str(tmp_path / "worktree"),
+        "OTPIPE_HOME": str(tmp_path / "home"),
+        "PARTS_DIR": str(tmp_path / "parts"),
+    }
+    return subprocess.run(["bash", str(SCRIPT)], env=env, capture_output=True, text=True, check=False)
+
+
+def test_the_queue_keeps_finished_parts_and_names_a_failed_one(tmp_path):
+    bin_dir = tmp_path / "worktree" / ".venv" / "bin"
+    bin_dir.mkdir(parents=True)
+    (bin_dir / "otpipe").write_text(STAND_IN)
+    (bin_dir / "otpipe").chmod(0o755)
+
+    first = _queue(tmp_path)
+    assert first.returncode == 1
+    assert "FAILED: halfcheetah-medium-expert-b2 (run the script again" in first.stdout
+    parts = sorted(p.name for p in (tmp_path / "parts").iterdir())
+    assert len(parts) == 9 and "halfcheetah-medium-expert-b2.json" not in parts
+    b1 = json.loads((tmp_path / "parts" / "walker2d-medium-expert-b1.json").read_text())
+    assert "only=[walker2d-medium-expert]" in b1["args"]
+    assert "only_methods=[iql+ot@10demos, iql+ot@10demos-a1b1]" in b1["args"]  # its own part's json
+
+    (tmp_path / "home" / "calls.log").unlink()
+    second = _queue(tmp_path)  # resumes: only the failed part runs again
+    assert second.returncode == 1
+    calls = (tmp_path / "home" / "calls.log").read_text().splitlines()
+    assert len(calls) == 1 and "only_methods=[iql+oril, td3bc+ot@centred]" in calls[0]
+    assert second.stdout.count(" skip ") == 9
