@@ -25,10 +25,14 @@ PARTS_DIR=${PARTS_DIR:?where finished parts go}
 mkdir -p "$OTPIPE_HOME" "$PARTS_DIR"
 cd "$GRID_WORKTREE" || exit 1
 FAILED=()
+# Parts already published in docs/results/report-grid-cpu/ (a new machine, whose PARTS_DIR is
+# empty, need not run them again): part 26 is walker2d-medium-expert-a1.
+PUBLISHED=" walker2d-medium-expert-a1 "
 
 run_part() {  # name dataset methods
   local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest rc
   [ -e "$out" ] && { echo "$(date -u +%FT%TZ) skip $name (done)"; return; }
+  [[ $PUBLISHED == *" $name "* ]] && { echo "$(date -u +%FT%TZ) skip $name (published)"; return; }
   marker=$(mktemp)
   echo "$(date -u +%FT%TZ) start $name: $dataset [$methods]"
   .venv/bin/otpipe grid conf/grid-cpu.yaml --set "only=[$dataset]" \

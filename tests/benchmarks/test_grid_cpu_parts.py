@@ -1,5 +1,5 @@
 """The CPU grid's queue copies each finished part's results out, skips the parts it has,
-goes on past a failed part and ends non-zero naming it.
+leaves out the published ones, goes on past a failed part and ends non-zero naming it.
 
 The grid itself is not under test here (the flow tests run it): a stand-in `otpipe` in the
 worktree's .venv records its arguments, writes a results.json as the grid does, and fails
@@ -41,7 +41,8 @@ def test_the_queue_keeps_finished_parts_and_names_a_failed_one(tmp_path):
     assert first.returncode == 1
     assert "FAILED: halfcheetah-medium-expert-b2 (run the script again" in first.stdout
     parts = sorted(p.name for p in (tmp_path / "parts").iterdir())
-    assert len(parts) == 9 and "halfcheetah-medium-expert-b2.json" not in parts
+    assert len(parts) == 8 and "halfcheetah-medium-expert-b2.json" not in parts
+    assert "walker2d-medium-expert-a1.json" not in parts  # published: the queue leaves it out
     b1 = json.loads((tmp_path / "parts" / "walker2d-medium-expert-b1.json").read_text())
     assert "only=[walker2d-medium-expert]" in b1["args"]
     assert "only_methods=[iql+ot@10demos, iql+ot@10demos-a1b1]" in b1["args"]  # its own part's json
@@ -51,4 +52,4 @@ def test_the_queue_keeps_finished_parts_and_names_a_failed_one(tmp_path):
     assert second.returncode == 1
     calls = (tmp_path / "home" / "calls.log").read_text().splitlines()
     assert len(calls) == 1 and "only_methods=[iql+oril, td3bc+ot@centred]" in calls[0]
-    assert second.stdout.count(" skip ") == 9
+    assert second.stdout.count(" skip ") == 9 and "skip walker2d-medium-expert-a1 (published)" in second.stdout
