@@ -27,6 +27,7 @@ def _queue(tmp_path: Path) -> subprocess.CompletedProcess:
         "GRID_WORKTREE": str(tmp_path / "worktree"),
         "OTPIPE_HOME": str(tmp_path / "home"),
         "PARTS_DIR": str(tmp_path / "parts"),
+        "PUBLISHED_PARTS": "walker2d-medium-expert-a1 walker2d-medium-expert-c",
     }
     return subprocess.run(["bash", str(SCRIPT)], env=env, capture_output=True, text=True, check=False)
 
@@ -41,8 +42,8 @@ def test_the_queue_keeps_finished_parts_and_names_a_failed_one(tmp_path):
     assert first.returncode == 1
     assert "FAILED: halfcheetah-medium-expert-b2 (run the script again" in first.stdout
     parts = sorted(p.name for p in (tmp_path / "parts").iterdir())
-    assert len(parts) == 8 and "halfcheetah-medium-expert-b2.json" not in parts
-    assert "walker2d-medium-expert-a1.json" not in parts  # published: the queue leaves it out
+    assert len(parts) == 7 and "halfcheetah-medium-expert-b2.json" not in parts
+    assert not {"walker2d-medium-expert-a1.json", "walker2d-medium-expert-c.json"} & set(parts)  # published
     b1 = json.loads((tmp_path / "parts" / "walker2d-medium-expert-b1.json").read_text())
     assert "only=[walker2d-medium-expert]" in b1["args"]
     assert "only_methods=[iql+ot@10demos, iql+ot@10demos-a1b1]" in b1["args"]  # its own part's json
@@ -52,4 +53,5 @@ def test_the_queue_keeps_finished_parts_and_names_a_failed_one(tmp_path):
     assert second.returncode == 1
     calls = (tmp_path / "home" / "calls.log").read_text().splitlines()
     assert len(calls) == 1 and "only_methods=[iql+oril, td3bc+ot@centred]" in calls[0]
-    assert second.stdout.count(" skip ") == 9 and "skip walker2d-medium-expert-a1 (published)" in second.stdout
+    assert second.stdout.count(" skip ") == 9
+    assert all(f"skip walker2d-medium-expert-{p} (published)" in second.stdout for p in ("a1", "c"))
