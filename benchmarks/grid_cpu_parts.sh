@@ -61,6 +61,11 @@ for ds in walker2d-medium-expert halfcheetah-medium-expert; do
   run_part "$ds-a1" "$ds" "iql+true, iql+ot"
   run_part "$ds-a2" "$ds" "td3bc+true, td3bc+ot"
   run_part "$ds-b1" "$ds" "iql+ot@10demos, iql+ot@10demos-a1b1"
+  # An optional part: BC on all of walker2d-medium-expert and on its best tenth, what IQL's
+  # actor comes to where the OT labels are nearly a constant (there its OT seeds fell).
+  if [ "$ds" = walker2d-medium-expert ]; then
+    run_part "$ds-d" "$ds" "bc10+none@all, bc10+none"
+  fi
   run_part "$ds-b2" "$ds" "iql+oril, td3bc+ot@centred"
   run_part "$ds-c" "$ds" "demodice+none"
 done

@@ -42,16 +42,19 @@ def test_the_queue_keeps_finished_parts_and_names_a_failed_one(tmp_path):
     assert first.returncode == 1
     assert "FAILED: halfcheetah-medium-expert-b2 (run the script again" in first.stdout
     parts = sorted(p.name for p in (tmp_path / "parts").iterdir())
-    assert len(parts) == 7 and "halfcheetah-medium-expert-b2.json" not in parts
+    assert len(parts) == 8 and "halfcheetah-medium-expert-b2.json" not in parts
     assert not {"walker2d-medium-expert-a1.json", "walker2d-medium-expert-c.json"} & set(parts)  # published
     b1 = json.loads((tmp_path / "parts" / "walker2d-medium-expert-b1.json").read_text())
     assert "only=[walker2d-medium-expert]" in b1["args"]
     assert "only_methods=[iql+ot@10demos, iql+ot@10demos-a1b1]" in b1["args"]  # its own part's json
+    bc = json.loads((tmp_path / "parts" / "walker2d-medium-expert-d.json").read_text())
+    assert "only_methods=[bc10+none@all, bc10+none]" in bc["args"]  # walker2d-medium-expert's alone
+    assert "halfcheetah-medium-expert-d.json" not in parts
 
     (tmp_path / "home" / "calls.log").unlink()
     second = _queue(tmp_path)  # resumes: only the failed part runs again
     assert second.returncode == 1
     calls = (tmp_path / "home" / "calls.log").read_text().splitlines()
     assert len(calls) == 1 and "only_methods=[iql+oril, td3bc+ot@centred]" in calls[0]
-    assert second.stdout.count(" skip ") == 9
+    assert second.stdout.count(" skip ") == 10
     assert all(f"skip walker2d-medium-expert-{p} (published)" in second.stdout for p in ("a1", "c"))
