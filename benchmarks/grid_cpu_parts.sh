@@ -26,9 +26,9 @@ mkdir -p "$OTPIPE_HOME" "$PARTS_DIR"
 cd "$GRID_WORKTREE" || exit 1
 FAILED=()
 # Parts already published in docs/results/report-grid-cpu/ (a new machine, whose PARTS_DIR is
-# empty, need not run them again): parts 26 to 29 are walker2d-medium-expert-a1, -a2, -b1
-# and -d. PUBLISHED_PARTS, if set, replaces the list.
-PUBLISHED=" ${PUBLISHED_PARTS-walker2d-medium-expert-a1 walker2d-medium-expert-a2 walker2d-medium-expert-b1 walker2d-medium-expert-d} "
+# empty, need not run them again): parts 26 to 30 are walker2d-medium-expert-a1, -a2, -b1,
+# -d and -b2. PUBLISHED_PARTS, if set, replaces the list.
+PUBLISHED=" ${PUBLISHED_PARTS-walker2d-medium-expert-a1 walker2d-medium-expert-a2 walker2d-medium-expert-b1 walker2d-medium-expert-d walker2d-medium-expert-b2} "
 
 run_part() {  # name dataset methods
   local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest rc
