@@ -11,7 +11,11 @@
 #   git worktree add ../grid18 a82e472 && (cd ../grid18 && make install)
 #   cp benchmarks/grid_cpu_parts.sh ../grid-queue.sh
 #   GRID_WORKTREE=../grid18 OTPIPE_HOME=/work/grid18-home PARTS_DIR=/work/grid-parts \
-#     bash ../grid-queue.sh >> grid-queue.log 2>&1
+#     PUBLISHED_DIR=docs/results/report-grid-cpu bash ../grid-queue.sh >> grid-queue.log 2>&1
+#
+# PUBLISHED_DIR (optional) holds the published parts' jsons: a part is skipped too when one of
+# them has its dataset with all of its methods, so a new machine, whose PARTS_DIR is empty,
+# does not run again what the report already holds.
 #
 # Publishing a part: copy its json to docs/results/report-grid-cpu/part-N.json, then
 # `otpipe grid-report docs/results/report-grid-cpu/part-*.json --out docs/results/report-grid-cpu
@@ -22,18 +26,41 @@ export OTPIPE_HOME=${OTPIPE_HOME:?a home of its own for the grid}
 export PREFECT_HOME=$OTPIPE_HOME/prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED=false
 PARTS_DIR=${PARTS_DIR:?where finished parts go}
+if [ -n "${PUBLISHED_DIR-}" ]; then  # resolved before the cd below
+  PUBLISHED_DIR=$(cd "$PUBLISHED_DIR" && pwd) || exit 1
+fi
 mkdir -p "$OTPIPE_HOME" "$PARTS_DIR"
 cd "$GRID_WORKTREE" || exit 1
 FAILED=()
-# Parts already published in docs/results/report-grid-cpu/ (a new machine, whose PARTS_DIR is
-# empty, need not run them again): parts 26 to 30 are walker2d-medium-expert-a1, -a2, -b1,
-# -d and -b2. PUBLISHED_PARTS, if set, replaces the list.
-PUBLISHED=" ${PUBLISHED_PARTS-walker2d-medium-expert-a1 walker2d-medium-expert-a2 walker2d-medium-expert-b1 walker2d-medium-expert-d walker2d-medium-expert-b2} "
+
+published() {  # dataset methods: returns 0 if published, 1 if not, 2 on a json it cannot read
+  [ -n "${PUBLISHED_DIR-}" ] || return 1
+  python3 - "$PUBLISHED_DIR" "$1" "$2" <<'EOF'
+import json
+import sys
+from pathlib import Path
+
+folder, dataset, methods = Path(sys.argv[1]), sys.argv[2], {m.strip() for m in sys.argv[3].split(",")}
+held = []  # every file read before any answer: one it cannot read leaves the answer unknown
+for part in sorted(folder.glob("part-*.json")):
+    try:
+        held += [(cell["dataset"], set(cell["methods"])) for cell in json.loads(part.read_text())["cells"]]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        sys.exit(f"{part}: not a grid part's results.json ({error!r})")  # exit status 1
+sys.exit(0 if any(name == dataset and methods <= had for name, had in held) else 3)
+EOF
+  case $? in 0) return 0 ;; 3) return 1 ;; *) return 2 ;; esac
+}
 
 run_part() {  # name dataset methods
   local name=$1 dataset=$2 methods=$3 out=$PARTS_DIR/$1.json marker newest rc
   [ -e "$out" ] && { echo "$(date -u +%FT%TZ) skip $name (done)"; return; }
-  [[ $PUBLISHED == *" $name "* ]] && { echo "$(date -u +%FT%TZ) skip $name (published)"; return; }
+  published "$dataset" "$methods"
+  case $? in
+    0) echo "$(date -u +%FT%TZ) skip $name (published)"; return ;;
+    2) echo "$(date -u +%FT%TZ) FAILED $name: cannot tell whether $PUBLISHED_DIR has it"
+       FAILED+=("$name"); return ;;
+  esac
   marker=$(mktemp)
   echo "$(date -u +%FT%TZ) start $name: $dataset [$methods]"
   .venv/bin/otpipe grid conf/grid-cpu.yaml --set "only=[$dataset]" \
