@@ -65,8 +65,13 @@ class EvalResult:
         }
 
 
-def rollout_returns(env_id: str, policy: ActionFn, episodes: int, seed: int = 0):
-    """Each episode's score (the return, or for AntMaze and the ant controller the success) and length."""
+def rollout_returns(
+    env_id: str, policy: ActionFn, episodes: int, seed: int = 0, starter: ActionFn | None = None, start_steps: int = 0
+):
+    """Each episode's score (the return, or for AntMaze and the ant controller the success) and length.
+
+    With a `starter`, it acts the first `start_steps` steps of every episode and `policy`
+    the rest: whether a policy fails from the reset state or later (`benchmarks.handover`)."""
     scored_by_success = env_info(env_id).scored_by_success
     env = make_env(env_id)
     returns, lengths = [], []
@@ -74,7 +79,8 @@ def rollout_returns(env_id: str, policy: ActionFn, episodes: int, seed: int = 0)
         obs, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * 10_000 + i)
         total, steps, done, reached = 0.0, 0, False, False
         while not done:
-            action = np.clip(np.asarray(policy(obs.astype(np.float32))), -1.0, 1.0)
+            acting = starter if starter is not None and steps < start_steps else policy
+            action = np.clip(np.asarray(acting(obs.astype(np.float32))), -1.0, 1.0)
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             reached = reached or bool(info.get("success", False))
@@ -86,12 +92,20 @@ def rollout_returns(env_id: str, policy: ActionFn, episodes: int, seed: int = 0)
     return returns, lengths
 
 
-def evaluate(env_id: str, policy: ActionFn, episodes: int = 10, seed: int = 0) -> EvalResult:
-    """`episodes` rollouts of `policy`; their returns must be finite (a score never is NaN)."""
+def evaluate(
+    env_id: str,
+    policy: ActionFn,
+    episodes: int = 10,
+    seed: int = 0,
+    starter: ActionFn | None = None,
+    start_steps: int = 0,
+) -> EvalResult:
+    """`episodes` rollouts of `policy` (after `starter`'s first `start_steps` steps, if
+    given: `rollout_returns`); their returns must be finite (a score never is NaN)."""
     if int(episodes) < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
     info = env_info(env_id)
-    returns, lengths = rollout_returns(info.env_id, policy, episodes, seed)
+    returns, lengths = rollout_returns(info.env_id, policy, episodes, seed, starter, start_steps)
     if not np.all(np.isfinite(returns)):
         raise ValueError(f"{env_id}: a rollout's return is not finite ({returns}); the policy's actions are not usable")
     return EvalResult(info.env_id, tuple(returns), tuple(lengths), info.ref_min_score, info.ref_max_score)
