@@ -19,7 +19,7 @@
 #
 # Publishing a part: copy its json to docs/results/report-grid-cpu/part-N.json, then
 # `otpipe grid-report docs/results/report-grid-cpu/part-*.json --out docs/results/report-grid-cpu
-# --config conf/grid-cpu.yaml`.
+# --config conf/grid-cpu.yaml --readme README.md`.
 set -u
 GRID_WORKTREE=$(cd "${GRID_WORKTREE:?the checkout at the grid commit}" && pwd)
 export OTPIPE_HOME=${OTPIPE_HOME:?a home of its own for the grid}

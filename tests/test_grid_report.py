@@ -337,3 +337,30 @@ def test_grid_report_command_writes_the_merged_report(tmp_path):
     assert "#### Table" in (out / "report.md").read_text() and (out / "scores.png").stat().st_size > 1000
     bad = CliRunner().invoke(app, ["grid-report", str(files[0]), "--out", str(out), "--config", "conf/quickstart.yaml"])
     assert bad.exit_code == 2
+
+
+def test_grid_report_command_rewrites_the_tables_a_readme_copies_and_nothing_else(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from otpipe.cli import app
+
+    results = tmp_path / "r.json"
+    results.write_text(json.dumps(part("d", "c", cell("hopper-medium-v2", iql_true=ok(60.0, 70.0), iql_ot=ok(80.0)))))
+    title = "Table 1, locomotion, 1 expert demo"
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Project\n\nBefore.\n\n<!-- report: {title} -->\n| stale |\n<!-- /report -->\n\nAfter.\n")
+    out = tmp_path / "report"
+    result = CliRunner().invoke(app, ["grid-report", str(results), "--out", str(out), "--readme", str(readme)])
+    assert result.exit_code == 0, result.output
+    text = readme.read_text()
+    assert text.startswith("# Project\n\nBefore.\n\n") and text.endswith("<!-- /report -->\n\nAfter.\n")
+    assert "| stale |" not in text and "| hopper-medium | " in text
+    assert "IQL+OT total / IQL (true rewards) total: otpipe 1.231" in text  # 80 / 65, the ratio line too
+    assert "Source:" not in text
+
+    readme.write_text("<!-- report: Table 9, none such -->\n<!-- /report -->\n")
+    bad = CliRunner().invoke(app, ["grid-report", str(results), "--out", str(out), "--readme", str(readme)])
+    assert bad.exit_code != 0 and "the report has no table under 'Table 9, none such'" in bad.output
+    assert readme.read_text() == "<!-- report: Table 9, none such -->\n<!-- /report -->\n"

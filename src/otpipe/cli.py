@@ -498,6 +498,9 @@ def grid_report_cmd(
     results: list[Path] = typer.Argument(..., help="results.json files of runs of one grid, each over some datasets"),
     out: Path = typer.Option(..., help="the report folder to write (report.md, results.json, scores.png, curves.png)"),
     config: Optional[Path] = typer.Option(None, help="the grid config: its datasets' order, and those not run yet"),
+    readme: Optional[Path] = typer.Option(
+        None, help="a markdown file (the README) whose '<!-- report: HEADING -->' blocks to rewrite from the report"
+    ),
 ) -> None:
     r"""One report from several runs of a grid, each over some of its datasets.
 
@@ -530,7 +533,13 @@ def grid_report_cmd(
             order = {d.name: i for i, d in enumerate(grid.datasets)}
             merged["cells"].sort(key=lambda c: order.get(c["dataset"], len(order)))
         write_grid_report(merged, tables, out)
+        if readme is not None:
+            from otpipe.report_blocks import sync_file
+
+            blocks = sync_file(readme, (out / "report.md").read_text())
     console.print(f"report: {out / 'report.md'} ({len(merged['cells'])} datasets)", soft_wrap=True)
+    if readme is not None:
+        console.print(f"{readme}: {blocks} tables copied from the report", soft_wrap=True)
 
 
 @app.command("relabel")
