@@ -8,7 +8,7 @@ RUN's the rest (both by their mean actions, the evaluation's seeds:
 `otpipe.evaluation.rollout_returns`); the benchmark prints the episodes' normalized score
 and lengths. A RUN that falls at once from the reset (N = 0) but scores as STARTER does
 once STARTER has driven a few steps can walk and cannot start: on walker2d-medium-expert
-that is what IQL+OT's fallen seeds do (README, "How to read walker2d-medium-expert").
+that is what IQL+OT's fallen seeds do (docs/results/grid-cpu.md, walker2d-medium-expert).
 
 Not part of `make bench` (one measurement of two runs, no speed ratio).
 """
