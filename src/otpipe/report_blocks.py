@@ -8,7 +8,7 @@ A copy is a block between two markers naming the report's section by its heading
 
 `synced` replaces each block's body with that section's tables as the report has them now:
 from the section's first table line up to its `Source:` line (the published numbers' source,
-which the README names once) or its end, so a table's ratio line comes with it. Text
+which a copy leaves out) or its end, so a table's ratio line comes with it. Text
 outside the blocks is left as it is. `otpipe grid-report --readme README.md` rewrites them
 with the report; a test checks the committed README against the committed report.
 """
