@@ -123,6 +123,7 @@ def benchmark_grid(config: str = DEFAULT_GRID, overrides: dict | None = None) ->
                 )
                 methods[job.method.name] = {
                     "scores": row["scores"],
+                    "episode_lengths": row["episode_lengths"],
                     "label_quality": row["label_quality"],
                     "train_s": row["train_s"],
                     "cached": trained_before(outcome.runs, t0),

@@ -100,7 +100,7 @@ def record_method(
         tracker.log_artifact(
             method_run, plot_label_diagnostics(dataset, report_dir / f"{name.replace('/', '-')}-labels.png", name)
         )
-    scores, histories = [], {}
+    scores, histories, lengths = [], {}, {}
     for seed, run_dir, evaluated in runs:
         evaluation = read_evaluation(evaluated)
         history = read_history(Path(run_dir))
@@ -130,6 +130,7 @@ def record_method(
         )
         tracker.end_run(seed_run)
         scores.append(evaluation["normalized_score"])
+        lengths[f"seed{seed}"] = [int(n) for n in evaluation.get("lengths") or []]
         histories[f"seed{seed}"] = history
     keys = [k for k in histories[f"seed{runs[0][0]}"][0] if k != "step" and not k.startswith(("eval/", "time/"))][
         :CURVE_KEYS
@@ -146,6 +147,7 @@ def record_method(
     return {
         "method": name,
         "scores": scores,
+        "episode_lengths": lengths,  # the final evaluation's, per seed
         "label_quality": quality,
         "train_s": train_s,
         "labelled_dataset": str(labelled),

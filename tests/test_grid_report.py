@@ -10,6 +10,7 @@ from otpipe.grid_report import (
     panel_methods,
     plot_curves,
     plot_grid,
+    start_falls_markdown,
     steadiness_markdown,
     table_markdown,
 )
@@ -364,3 +365,22 @@ def test_grid_report_command_rewrites_the_tables_a_readme_copies_and_nothing_els
     bad = CliRunner().invoke(app, ["grid-report", str(results), "--out", str(out), "--readme", str(readme)])
     assert bad.exit_code != 0 and "the report has no table under 'Table 9, none such'" in bad.output
     assert readme.read_text() == "<!-- report: Table 9, none such -->\n<!-- /report -->\n"
+
+
+def test_the_start_falls_section_counts_final_episodes_that_ended_within_50_steps_on_locomotion_rows():
+    def lengths(*seeds):
+        return {**ok(1.0), "episode_lengths": {f"seed{i}": list(n) for i, n in enumerate(seeds)}}
+
+    cells = [
+        cell("walker2d-medium-expert-v2", iql_ot=lengths([13, 1000], [1000, 50]), iql_true=ok(80.0)),
+        cell("hopper-medium-v2", iql_true=lengths([51, 1000])),
+        cell("halfcheetah-medium-v2", iql_true=ok(40.0)),  # no lengths: no row
+        cell("antmaze-umaze-v2", iql_true=lengths([12, 30])),  # ends at the goal: no row
+    ]
+    text = start_falls_markdown(cells)
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| dataset")]
+    assert text.startswith("#### Do the final episodes fall at the start? Episodes that ended within 50 steps")
+    assert "| dataset | iql+ot | iql+true |" in text
+    assert rows == ["| walker2d-medium-expert | 2 of 4 | - |", "| hopper-medium | - | 0 of 2 |"]
+    assert start_falls_markdown([cell("hopper-medium-v2", iql_true=ok(1.0))]) == ""
+    assert text in grid_markdown({"grid": "g", "cells": cells}, load_published(), ["report-table1"])

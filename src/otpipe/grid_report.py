@@ -6,6 +6,7 @@
         {"dataset": "hopper-medium", "published_as": "hopper-medium-v2", "behaviour": 55.1,
          "transitions": 200000, "episodes": 410,
          "methods": {"iql+ot": {"scores": [..per seed..], "curves": {"seed0": [[step, score], ...]},
+                                "episode_lengths": {"seed0": [1000, 13, ...]},  # the final episodes'
                                 "label_quality": {...} | None, "train_s": 1234.0, "error": None}}}]}
 
 and out come markdown tables (one per published table: a row per dataset, per column
@@ -25,10 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
+from otpipe.families import family_of_name
 from otpipe.io import atomic_path, write_text_atomic
 from otpipe.published import Published, Table, load_published, method_id
 
 RATIO = ("iql+ot", "iql+true")  # the report's headline: IQL+OT's total over IQL on true rewards
+# A locomotion episode that ends this soon after its reset is a fall before the policy got
+# going (D4RL's locomotion episodes run to 1000 steps unless they fall).
+START_STEPS = 50
 
 
 def _mean_std(scores: Sequence[float]) -> tuple[float, float] | None:
@@ -243,6 +248,43 @@ def steadiness_markdown(cells: Sequence[Mapping]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def start_falls_markdown(cells: Sequence[Mapping]) -> str:
+    """Per locomotion dataset and method, how many of the final evaluation's episodes (all
+    seeds) ended within `START_STEPS` of the reset. A seed that falls there scores near 0
+    in that episode however well it walks once going, so a cell's low score may be a
+    policy that cannot start (`python -m benchmarks.handover` tells: it lets another
+    policy act the first steps). AntMaze episodes end at the goal: they are left out."""
+    rows, names = [], []
+    for cell in cells:
+        if family_of_name(cell["dataset"]) != "locomotion":
+            continue
+        counts = {}
+        for name, result in cell["methods"].items():
+            lengths = [n for seed in (result.get("episode_lengths") or {}).values() for n in seed]
+            if lengths and not result.get("error"):
+                counts[name] = f"{sum(n <= START_STEPS for n in lengths)} of {len(lengths)}"
+        if counts:
+            names += [name for name in counts if name not in names]
+            rows.append((cell["dataset"], counts))
+    if not rows:
+        return ""
+    lines = [
+        f"#### Do the final episodes fall at the start? Episodes that ended within {START_STEPS} steps",
+        "",
+        f"Of each cell's final evaluation episodes (all seeds), how many ended within {START_STEPS} "
+        "steps of the reset: a fall before the policy got going, which scores near 0 however well "
+        "the policy walks once going (`python -m benchmarks.handover RUN --starter OTHER` lets "
+        "another policy act the first steps). `-`: no episode lengths recorded (older runs).",
+        "",
+        "| dataset | " + " | ".join(names) + " |",
+        "|" + "---|" * (len(names) + 1),
+    ]
+    lines += [
+        "| " + " | ".join([dataset] + [counts.get(name, "-") for name in names]) + " |" for dataset, counts in rows
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def grid_markdown(results: Mapping, published: Published, tables: Sequence[str]) -> str:
     cells = results["cells"]
     parts = [f"# Benchmark grid `{results['grid']}`", ""]
@@ -273,9 +315,7 @@ def grid_markdown(results: Mapping, published: Published, tables: Sequence[str])
     other = other_methods_markdown(cells, shown, lacking)
     if other:
         parts += [other]
-    steadiness = steadiness_markdown(cells)
-    if steadiness:
-        parts += [steadiness]
+    parts += [text for text in (steadiness_markdown(cells), start_falls_markdown(cells)) if text]
     failed = [(c["dataset"], name, r["error"]) for c in cells for name, r in c["methods"].items() if r.get("error")]
     if failed:
         parts += ["#### Failed cells", ""] + [f"- {d} {m}: {e}" for d, m, e in failed] + [""]

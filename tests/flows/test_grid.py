@@ -72,6 +72,9 @@ def test_grid_runs_every_cell_reports_and_resumes_from_its_cache(prefect_harness
         for result in cell["methods"].values():
             assert result["error"] is None and len(result["scores"]) == 2
             assert set(result["curves"]) == {"seed0", "seed1"}  # evaluations during training
+            # the final evaluation's episodes, each seed's
+            assert set(result["episode_lengths"]) == {"seed0", "seed1"}
+            assert all(len(n) == 1 and 1 <= n[0] <= 1000 for n in result["episode_lengths"].values())  # 1 episode
     assert [p[0] for p in cells["walker2d-random"]["methods"]["iql+ot"]["curves"]["seed0"]] == [20]
     assert [p[0] for p in cells["hopper-random"]["methods"]["iql+ot"]["curves"]["seed0"]] == [20, 40]
 
