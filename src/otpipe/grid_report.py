@@ -232,20 +232,23 @@ def steadiness_markdown(cells: Sequence[Mapping]) -> str:
             span = ranges.get(name)
             out.append("-" if span is None else f"{round(span[0]):d} to {round(span[1]):d} ({span[2]})")
         rows.append(out)
-    if not rows:
-        return ""
-    lines = [
-        "#### How steady are the scores? Evaluations in training's second half",
-        "",
+    return _dataset_section(
+        "How steady are the scores? Evaluations in training's second half",
         "Lowest to highest normalized score of every seed's evaluations during the second half of "
         "its training (how many, all seeds together). A final score is one draw from this range: "
         "where it is wide, the policy still swings between updates, and so does the cell.",
-        "",
-        "| dataset | " + " | ".join(names) + " |",
-        "|" + "---|" * (len(names) + 1),
-    ]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
+        names,
+        rows,
+    )
+
+
+def _dataset_section(title: str, intro: str, names: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A report section: its heading, a paragraph, and a table of a row per dataset (the
+    dataset, then a cell per method in `names`); "" without rows."""
+    if not rows:
+        return ""
+    lines = [f"#### {title}", "", intro, "", "| dataset | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 1)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows]) + "\n"
 
 
 def start_falls_markdown(cells: Sequence[Mapping]) -> str:
@@ -266,23 +269,15 @@ def start_falls_markdown(cells: Sequence[Mapping]) -> str:
         if counts:
             names += [name for name in counts if name not in names]
             rows.append((cell["dataset"], counts))
-    if not rows:
-        return ""
-    lines = [
-        f"#### Do the final episodes fall at the start? Episodes that ended within {START_STEPS} steps",
-        "",
+    return _dataset_section(
+        f"Do the final episodes fall at the start? Episodes that ended within {START_STEPS} steps",
         f"Of each cell's final evaluation episodes (all seeds), how many ended within {START_STEPS} "
         "steps of the reset: a fall before the policy got going, which scores near 0 however well "
         "the policy walks once going (`python -m benchmarks.handover RUN --starter OTHER` lets "
         "another policy act the first steps). `-`: no episode lengths recorded (older runs).",
-        "",
-        "| dataset | " + " | ".join(names) + " |",
-        "|" + "---|" * (len(names) + 1),
-    ]
-    lines += [
-        "| " + " | ".join([dataset] + [counts.get(name, "-") for name in names]) + " |" for dataset, counts in rows
-    ]
-    return "\n".join(lines) + "\n"
+        names,
+        [[dataset] + [counts.get(name, "-") for name in names] for dataset, counts in rows],
+    )
 
 
 def grid_markdown(results: Mapping, published: Published, tables: Sequence[str]) -> str:
