@@ -1,14 +1,12 @@
 """Progress lines: rate, ETA and a note, at most one per interval, always the last."""
 
-from otpipe import progress
 from otpipe.progress import ProgressLog
 
 
-def test_progress_lines_are_rate_limited_and_carry_rate_eta_and_note(monkeypatch):
+def test_progress_lines_are_rate_limited_and_carry_rate_eta_and_note():
     clock = iter([0.0, 10.0, 20.0, 40.0, 45.0])
-    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
     lines = []
-    log = ProgressLog("train iql seed 0", 1000, "updates", log=lines.append, every_s=30)
+    log = ProgressLog("train iql seed 0", 1000, "updates", log=lines.append, every_s=30, clock=clock.__next__)
     log.update(100)  # t=0: the first line (no rate yet)
     log.update(300)  # t=10: too soon
     log.update(500)  # t=20: too soon
@@ -21,12 +19,11 @@ def test_progress_lines_are_rate_limited_and_carry_rate_eta_and_note(monkeypatch
     ]
 
 
-def test_the_rate_forgets_a_pause_once_it_is_a_window_of_lines_back(monkeypatch):
+def test_the_rate_forgets_a_pause_once_it_is_a_window_of_lines_back():
     times = [0.0, 30.0, 1030.0, 1060.0, 1090.0, 1120.0]  # 1000 s of pause after the second line
     clock = iter(times)
-    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
     lines = []
-    log = ProgressLog("train", 10_000, "updates", log=lines.append, every_s=30, window=3)
+    log = ProgressLog("train", 10_000, "updates", log=lines.append, every_s=30, window=3, clock=clock.__next__)
     for done in (0, 300, 600, 900, 1200, 1500):  # 10 updates/s whenever it runs
         log.update(done)
     rates = [line.split("(")[1].split(" ")[0] if "(" in line else None for line in lines]

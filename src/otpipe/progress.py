@@ -33,9 +33,13 @@ class ProgressLog:
         log: Callable[[str], None] = print,
         every_s: float = 30.0,
         window: int = 10,
+        clock: Callable[[], float] = time.monotonic,
     ):
         self.what, self.total, self.unit, self.every_s = what, total, unit, every_s
-        self.log = log
+        # A clock of its own, not `time.monotonic` read at each call: a test gives it a fake
+        # clock without patching the time module, whose monotonic every asyncio loop in the
+        # process (Prefect's among them) reads too
+        self.log, self.clock = log, clock
         self.done = 0  # the last count reported
         self.last_line = -float("inf")
         # (time, done) of the last `window` lines; a resumed run starts part-way, so its
@@ -44,7 +48,7 @@ class ProgressLog:
 
     def update(self, done: int, note: str = "") -> None:
         self.done = done
-        now = time.monotonic()
+        now = self.clock()
         finished = bool(self.total) and done >= self.total
         if now - self.last_line < self.every_s and not finished:
             return
